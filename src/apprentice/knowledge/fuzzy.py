@@ -351,7 +351,7 @@ class FuzzyGroup:
             picked = picked[seqs == seqs.max()]
             rows = picked.tolist()
             if len(rows) == 1:
-                return rows[0]
+                return int(rows[0])
         top = self._top
         keys = self._keys
         best = rows[0]

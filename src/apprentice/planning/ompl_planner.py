@@ -444,7 +444,8 @@ class CollisionChecker:
             steps.append(self.edge_fraction * (thin + 2.0 * margin + width))
             rows.append(lever)
         self.edge_steps = np.array(steps)
-        return np.array(rows) / self.edge_steps[:, None]
+        scaled: np.ndarray = np.array(rows) / self.edge_steps[:, None]
+        return scaled
 
     # -- one state -----------------------------------------------------------------
     def _place(self, q: np.ndarray) -> None:
