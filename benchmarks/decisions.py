@@ -323,7 +323,7 @@ def bench_fuzzy(kind: str, n: int, checks: int) -> dict[str, Any]:
 
 # -- a whole job -------------------------------------------------------------------
 def bench_job(workpieces: int) -> dict[str, Any]:
-    from apprentice.run import run_site
+    from apprentice.jobs.run import run_site
 
     from builders import case_teacher, panel_site
 

@@ -40,8 +40,8 @@ def log(message: str) -> None:
 
 def recorded_jobs() -> list[list[dict[str, Any]]]:
     """The three case studies, run once and logged: (session, sda, primitive, by) lines."""
+    from apprentice.jobs.run import run_site
     from apprentice.knowledge import open_kb
-    from apprentice.run import run_site
     from apprentice.sequencing.log import JsonlLog, read_log
 
     from builders import case_teacher, panel_site, timber_site

@@ -33,9 +33,9 @@ sys.path.insert(0, str(ROOT / "src"))
 import kill9
 
 from apprentice.jobs.journal import Journal
+from apprentice.jobs.run import JobResult, run_site
 from apprentice.jobs.runner import DecisionIds, atomic_kb, run_journaled_job
 from apprentice.knowledge.kb import open_kb
-from apprentice.run import JobResult, run_site
 from apprentice.sequencing.log import JsonlLog
 from apprentice.sequencing.teacher import load_teacher
 from apprentice.site.file import load_site

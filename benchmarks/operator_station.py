@@ -27,8 +27,8 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
+from apprentice.jobs.run import run_site
 from apprentice.knowledge.kb import open_kb
-from apprentice.run import run_site
 from apprentice.server.app import STATIC, Job
 from apprentice.server.users import User
 

@@ -30,10 +30,10 @@ import time
 from dataclasses import replace
 from typing import Any
 
+from apprentice.jobs.run import JobResult, run_site
 from apprentice.knowledge.improved import proposal_policy
 from apprentice.knowledge.kb import open_kb
 from apprentice.reproduce import load_inputs
-from apprentice.run import JobResult, run_site
 from apprentice.sequencing.confidence import DEFAULT_THRESHOLD, ConfidentApproval
 from apprentice.sequencing.jobs import random_job
 from apprentice.site.model import Fault, Simulation

@@ -21,9 +21,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from apprentice.errors import InputError, InvalidChoiceError, PlanningError
+from apprentice.jobs.run import run_site
 from apprentice.knowledge import open_kb
 from apprentice.knowledge.kb import KnowledgeBase
-from apprentice.run import run_site
 from apprentice.sequencing.approval import AskEveryStep, SupervisorAutoApproval
 from apprentice.sequencing.events import PlanProposed, WorkpieceFinished
 from apprentice.sequencing.session import PendingDecision, Session

@@ -22,8 +22,8 @@ from typing import Any
 
 import pytest
 
+from apprentice.jobs.run import run_site
 from apprentice.knowledge.kb import open_kb
-from apprentice.run import run_site
 from apprentice.sequencing.session import Session
 from apprentice.sequencing.teacher import SimulatedCoworker, Teacher
 from apprentice.site.model import Site

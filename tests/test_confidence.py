@@ -9,13 +9,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from apprentice.jobs.run import run_site
 from apprentice.knowledge.improved import ImprovedProposalPolicy, confidence_of
 from apprentice.knowledge.kb import open_kb
 from apprentice.knowledge.policy import PaperProposalPolicy
 from apprentice.primitives.base import Action
 from apprentice.primitives.registry import default_registry
 from apprentice.reproduce import load_inputs
-from apprentice.run import run_site
 from apprentice.sequencing.confidence import ConfidentApproval
 from apprentice.sequencing.events import DecisionRequested, PlanProposed, StepRecorded
 from apprentice.site.model import Fault, Simulation

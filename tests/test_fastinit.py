@@ -9,8 +9,8 @@ from typing import Any
 
 import pytest
 
-from apprentice.fastinit import fast_init
 from apprentice.knowledge.base import Provenance
+from apprentice.scene.fastinit import fast_init
 from apprentice.scene.pose import Pose
 from apprentice.sequencing.session import PendingDecision, StepRecord
 from apprentice.twin.base import MotionRequest, Outcome, Plan

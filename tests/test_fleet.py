@@ -22,9 +22,9 @@ from pathlib import Path
 import pytest
 
 from apprentice.cli import main
+from apprentice.jobs.run import run_site
 from apprentice.knowledge import open_kb
 from apprentice.knowledge.kb import KnowledgeBase
-from apprentice.run import run_site
 from apprentice.scene.sda import TransitSDA
 
 from builders import case_teacher, panel_site, timber_site

@@ -7,6 +7,7 @@ import random
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from apprentice.jobs.run import run_site
 from apprentice.knowledge.improved import (
     NEAREST_THRESHOLD,
     ImprovedProposalPolicy,
@@ -16,7 +17,6 @@ from apprentice.knowledge.improved import (
 from apprentice.knowledge.kb import KnowledgeBase, open_kb
 from apprentice.knowledge.policy import PaperProposalPolicy
 from apprentice.reproduce import load_inputs, reproduce
-from apprentice.run import run_site
 from apprentice.scene.sda import CellSDA, TransitSDA
 from apprentice.sequencing.events import DecisionRequested, StepRecorded
 from apprentice.sequencing.jobs import random_job

@@ -107,7 +107,7 @@ def test_the_server_passes_learning_and_approval_to_its_sessions(tmp_path: Path)
     pytest.importorskip("httpx")
     from fastapi.testclient import TestClient
 
-    from apprentice.run import run_site
+    from apprentice.jobs.run import run_site
     from apprentice.server.app import create_app
     from apprentice.server.users import UserStore
 

@@ -9,11 +9,11 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
+from apprentice.jobs.run import run_site
 from apprentice.knowledge.base import KnowledgeStore, Provenance
 from apprentice.knowledge.kb import open_kb
 from apprentice.knowledge.memory import MemoryStore
 from apprentice.knowledge.sqlite import SQLiteStore
-from apprentice.run import run_site
 from apprentice.server.app import create_app
 from apprentice.server.users import UserStore
 from apprentice.twin.cell_model import build_cell

@@ -14,9 +14,9 @@ pytest.importorskip("mujoco")
 pytest.importorskip("ompl")
 
 from apprentice.errors import ExecutionFault, PlanningError
+from apprentice.jobs.run import run_site
 from apprentice.knowledge import open_kb
-from apprentice.reproduce import _ours, load_inputs
-from apprentice.run import run_site
+from apprentice.reproduce.studies import _ours, load_inputs
 from apprentice.scene.pose import Pose
 from apprentice.site.model import Obstacle, Site
 from apprentice.twin.base import MotionRequest

@@ -5,10 +5,10 @@ from __future__ import annotations
 import pytest
 
 from apprentice.errors import UnknownNameError
+from apprentice.jobs.run import run_site
 from apprentice.knowledge import open_kb
 from apprentice.primitives import BottomCell, Method, Primitive, default_registry
 from apprentice.primitives.registry import builtin_registry
-from apprentice.run import run_site
 from apprentice.scene.pose import Pose
 from apprentice.sequencing.teacher import teacher_from_mapping
 from apprentice.site.model import Component, Device, Noise, Simulation, Site

@@ -20,10 +20,10 @@ import numpy as np
 import pytest
 
 from apprentice.errors import InputError
+from apprentice.jobs.run import run_site
 from apprentice.knowledge import open_kb
 from apprentice.ros2 import SensingError, rclpy_available
 from apprentice.ros2.config import cell_wire, ros_token
-from apprentice.run import run_site
 from apprentice.sequencing.events import StepRecorded
 from apprentice.sequencing.teacher import load_teacher
 from apprentice.site.file import load_site, site_from_mapping, site_to_mapping

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from apprentice.jobs.run import run_site
 from apprentice.knowledge import open_kb
-from apprentice.run import run_site
 from apprentice.sequencing.events import StepRecorded
 from apprentice.sequencing.session import StepRecord
 

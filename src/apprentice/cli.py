@@ -17,8 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from apprentice import __version__
-from apprentice.cli_errors import JsonErrorParser, run_command
-from apprentice.rollback import restore_on_refusal
+from apprentice.errors.rendering import JsonErrorParser, run_command
+from apprentice.jobs.rollback import restore_on_refusal
 
 
 def _print_json(data: Any) -> None:
@@ -60,7 +60,7 @@ def _table(report: dict[str, Any]) -> str:
 
 # -- simulate ---------------------------------------------------------------
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from apprentice.cli_checks import check_output_path, check_sites_runnable
+    from apprentice.inputs.checks import check_output_path, check_sites_runnable
     from apprentice.jobs.jobs_cli import run_simulate
     from apprentice.sequencing.teacher import load_teacher
     from apprentice.sequencing.teacher_check import check_teacher_covers
@@ -92,14 +92,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def _check_kb_path(path: str | None) -> None:
     if path is not None and str(path).startswith(("postgresql://", "postgres://")):
         return  # a fleet database: checked when it is opened
-    from apprentice.cli_checks import check_kb_path
+    from apprentice.inputs.checks import check_kb_path
 
     check_kb_path(path)  # a folder, a missing folder, not SQLite, not writable: exit 2
 
 
 # -- replay -----------------------------------------------------------------
 def cmd_replay(args: argparse.Namespace) -> int:
-    from apprentice.cli_checks import check_sites_runnable
+    from apprentice.inputs.checks import check_sites_runnable
     from apprentice.jobs.jobs_cli import run_replay
     from apprentice.site.file import load_site
 
@@ -124,7 +124,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     report = reproduce(twin=args.twin, learning=args.learning, approval=approval_factory(args))
     if args.plot:
-        from apprentice.plotting import reproduce_plots
+        from apprentice.reproduce.plotting import reproduce_plots
 
         written = reproduce_plots(report, Path(args.plot))
         if not args.json:
@@ -171,7 +171,7 @@ def cmd_kb_show(args: argparse.Namespace) -> int:
 
 
 def cmd_kb_export(args: argparse.Namespace) -> int:
-    from apprentice.cli_checks import check_output_path
+    from apprentice.inputs.checks import check_output_path
     from apprentice.knowledge.kb import read_knowledge
 
     check_output_path(args.out, "export file")

@@ -158,8 +158,8 @@ def _describe_statement(statement: dict[str, Any]) -> str:
 
 def cmd_validate(args: argparse.Namespace) -> int:
     """Check an IFC against its schema and the robot attributes (or check a site file)."""
-    from apprentice.cli_checks import check_sites_runnable
-    from apprentice.cli_errors import shorten
+    from apprentice.errors.rendering import shorten
+    from apprentice.inputs.checks import check_sites_runnable
 
     path = Path(args.file)
     report: dict[str, Any] = {"file": str(path), "valid": False}

@@ -15,7 +15,7 @@ from typing import Any
 import yaml
 
 from apprentice.errors import InputError
-from apprentice.run import JobResult
+from apprentice.jobs.run import JobResult
 
 
 def register(subparsers: Any) -> None:
@@ -36,7 +36,7 @@ def register(subparsers: Any) -> None:
 
 
 def _observers(log_path: str | None, total: int) -> tuple[list[Callable[[object], None]], Any]:
-    from apprentice.run import Progress
+    from apprentice.jobs.run import Progress
     from apprentice.sequencing.log import JsonlLog
 
     observers: list[Callable[[object], None]] = []
@@ -64,9 +64,9 @@ def _policies(args: argparse.Namespace) -> tuple[Any, Any]:
 def run_simulate(args: argparse.Namespace, sites: Sequence[Any], teacher: Any) -> JobResult:
     """Run a validated `simulate`: journaled (durable steps) or as one KB transaction."""
     from apprentice.jobs.journal import Journal
+    from apprentice.jobs.run import run_site
     from apprentice.jobs.runner import DecisionIds, atomic_kb, run_journaled_job
     from apprentice.knowledge.kb import open_kb
-    from apprentice.run import run_site
 
     journal_path = getattr(args, "journal", None)
     policy, approval = _policies(args)  # flags checked before anything is opened
@@ -151,7 +151,7 @@ def cmd_resume(args: argparse.Namespace) -> int:
         spec = journal.spec
         paths = journal.check_sites()
         sites = [load_site(path) for path in paths]
-        from apprentice.cli_checks import check_sites_runnable
+        from apprentice.inputs.checks import check_sites_runnable
 
         check_sites_runnable(sites)
         if args.teacher:

@@ -30,10 +30,10 @@ from apprentice.jobs.journal import (
     record_from_line,
     restore,
 )
+from apprentice.jobs.run import FailureWatch, JobResult
 from apprentice.knowledge.kb import KnowledgeBase
 from apprentice.knowledge.policy import ProposalPolicy
 from apprentice.knowledge.sqlite import SQLiteStore
-from apprentice.run import FailureWatch, JobResult
 from apprentice.sequencing.approval import ApprovalPolicy
 from apprentice.sequencing.events import Handler, StepRecorded
 from apprentice.sequencing.session import Session, StepRecord
@@ -283,7 +283,7 @@ def replay_sites(
     proposal_policy: ProposalPolicy | None = None,
 ) -> None:
     """Re-run ``sites`` answering as the log says; with ``teacher``, go on where it ends."""
-    from apprentice.run import ReplayCoworker
+    from apprentice.jobs.run import ReplayCoworker
 
     remaining = list(lines)
     for site in sites:

@@ -7,7 +7,7 @@ from collections.abc import Collection, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from apprentice.fastinit import fast_init
+from apprentice.scene.fastinit import fast_init
 from apprentice.scene.sda import pending_numbers
 
 #: Sessions of the paper: upper (M), transit (TM, TC, TF) and bottom (MP, C, F).

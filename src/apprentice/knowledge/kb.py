@@ -258,7 +258,7 @@ def read_knowledge(path: str | Path) -> KnowledgeBase:
         head = handle.read(16)
     if head.startswith(b"SQLite format 3"):
         return _read_sqlite(p)
-    from apprentice.text_input import decode_utf8, yaml_problem
+    from apprentice.inputs.text import decode_utf8, yaml_problem
 
     text = decode_utf8(p.read_bytes(), str(p))
     try:

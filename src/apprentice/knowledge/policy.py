@@ -12,9 +12,9 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Final, NamedTuple, Protocol
 
-from apprentice.fastinit import fast_init
 from apprentice.knowledge.base import TRANSIT_SESSIONS, Entry
 from apprentice.knowledge.kb import KnowledgeBase
+from apprentice.scene.fastinit import fast_init
 from apprentice.scene.sda import SDA, TransitSDA
 
 _NO_COUNTS: Final[Mapping[str, int]] = MappingProxyType({})

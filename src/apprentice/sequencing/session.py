@@ -27,13 +27,13 @@ from types import MappingProxyType
 from typing import Any, Literal, Protocol
 
 from apprentice.errors import ConflictError, InvalidChoiceError, PlanningError
-from apprentice.fastinit import fast_init
 from apprentice.knowledge.kb import KnowledgeBase
 from apprentice.knowledge.policy import PaperProposalPolicy, Proposal, ProposalPolicy
 from apprentice.primitives.base import HIGH_LEVEL_OPERATIONS, Action, Method
 from apprentice.primitives.registry import Registry, default_registry
 from apprentice.scene import arrays
 from apprentice.scene.at import at
+from apprentice.scene.fastinit import fast_init
 from apprentice.scene.pose import Pose
 from apprentice.scene.sda import SDA, CellSDA, TransitSDA
 from apprentice.sequencing.approval import ApprovalPolicy, AskEveryStep

@@ -121,8 +121,8 @@ def teacher_from_mapping(data: Any, *, file: str, registry: Registry | None = No
 
 
 def load_teacher(path: str | Path, registry: Registry | None = None) -> Teacher:
+    from apprentice.inputs.text import decode_utf8, yaml_problem
     from apprentice.site.file import _Loader as site_yaml_loader
-    from apprentice.text_input import decode_utf8, yaml_problem
 
     p = Path(path)
     try:

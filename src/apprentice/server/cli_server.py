@@ -160,7 +160,7 @@ def serve_command(args: argparse.Namespace) -> int:
         return _error(
             f"the operator app needs the server extra: pip install 'apprentice[server]' ({exc})"
         )
-    from apprentice.cli_checks import check_kb_path, check_sites_runnable
+    from apprentice.inputs.checks import check_kb_path, check_sites_runnable
     from apprentice.knowledge.kb import open_kb
     from apprentice.learning_cli import approval_factory, proposal_policy_of
     from apprentice.server.users import UserStore

@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Any, NoReturn, TypeGuard
 import yaml
 
 from apprentice.errors import InputError
+from apprentice.inputs.text import decode_utf8, yaml_problem
 from apprentice.primitives import HIGH_LEVEL_OPERATIONS, Registry, default_registry
 from apprentice.scene.at import DEFAULT_TOLERANCE, Tolerance
 from apprentice.scene.pose import Pose
@@ -53,7 +54,6 @@ from apprentice.site.model import (
     Units,
 )
 from apprentice.site.readers import reader_for
-from apprentice.text_input import decode_utf8, yaml_problem
 
 __all__ = [
     "SITE_SUFFIXES",

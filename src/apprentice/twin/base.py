@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any, Protocol
 
-from apprentice.fastinit import fast_init
+from apprentice.scene.fastinit import fast_init
 from apprentice.scene.pose import Pose
 from apprentice.site.model import Site
 

@@ -1,4 +1,4 @@
-"""`apprentice reproduce`: the paper's case studies and wooden frame, ours beside theirs."""
+"""The paper's case studies and wooden frame run on the shipped examples, ours beside theirs."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from apprentice.sequencing.teacher import Teacher, load_teacher
 from apprentice.site.model import Site
 
 if TYPE_CHECKING:
-    from apprentice.run import JobResult
+    from apprentice.jobs.run import JobResult
     from apprentice.sequencing.approval import ApprovalPolicy
 
 COUNT_KEYS = ("steps", "demonstrated", "learned", "default")
@@ -125,8 +125,8 @@ def reproduce(
     match; ``improved``: knowledge/improved.py, same shape, ``ours`` from that mode).
     ``approval`` makes a fresh approval policy per run (default: a person asks all).
     """
+    from apprentice.jobs.run import run_site
     from apprentice.knowledge.improved import proposal_policy
-    from apprentice.run import run_site
 
     def policy() -> ProposalPolicy:
         return proposal_policy(learning)
