@@ -29,6 +29,10 @@ from apprentice.primitives.base import Action
 from apprentice.primitives.registry import Registry, default_registry
 from apprentice.scene.sda import UPPER_CELLS, methods_key
 
+#: What a knowledge export says it is (``kb export`` writes it, ``kb import`` checks it).
+EXPORT_FORMAT = "apprentice-knowledge"
+EXPORT_VERSION = 1
+
 __all__ = ["MAX_COUNT", "MAX_SEQ", "check_export", "check_sda_key"]
 
 #: No robot executes one step under one SDA a trillion times; a larger count is damage
@@ -179,8 +183,6 @@ class _Checker:
 
 def check_export(data: object, *, file: str, registry: Registry | None = None) -> None:
     """Raise :class:`InputError` at the first problem of a decoded knowledge export."""
-    from apprentice.knowledge.kb import EXPORT_FORMAT, EXPORT_VERSION
-
     check = _Checker(file, registry if registry is not None else default_registry())
     if not isinstance(data, dict):
         check.fail(f"not an apprentice knowledge export (format {EXPORT_FORMAT!r})")

@@ -9,10 +9,8 @@ from typing import Any
 
 from apprentice.errors import InputError
 from apprentice.knowledge.base import SESSIONS, Entry, KnowledgeStore, Nearest, Provenance, Row
+from apprentice.knowledge.export_check import EXPORT_FORMAT, EXPORT_VERSION, check_export
 from apprentice.knowledge.memory import MemoryStore
-
-EXPORT_FORMAT = "apprentice-knowledge"
-EXPORT_VERSION = 1
 
 
 class KnowledgeBase:
@@ -175,8 +173,6 @@ def _field(item: dict[str, Any], name: str, kind: type, file: str, index: int, w
 
 def knowledge_from_json(data: Any, *, file: str) -> KnowledgeBase:
     """Parse and validate an export into an in-memory KB (nothing is written)."""
-    from apprentice.knowledge.export_check import check_export
-
     check_export(data, file=file)  # the whole export, before anything is counted
     if not isinstance(data, dict) or data.get("format") != EXPORT_FORMAT:
         raise InputError(
@@ -275,8 +271,6 @@ def read_knowledge(path: str | Path) -> KnowledgeBase:
 def _read_sqlite(path: Path) -> KnowledgeBase:
     """A SQLite KB as a source: a damaged file or junk inside it is bad input (exit 2)."""
     import sqlite3
-
-    from apprentice.knowledge.export_check import check_export
 
     try:
         kb = open_kb(path)
