@@ -176,7 +176,7 @@ def test_the_cli_prints_each_kind_of_warning_once_with_how_many_more(tmp_path: P
     import subprocess
     import sys
 
-    from apprentice.bim.bim_cli import warning_lines
+    from apprentice.cli.bim import warning_lines
 
     rules = (RULES / "wood-framing.yaml").read_text(encoding="utf-8")
     (tmp_path / "long.yaml").write_text(rules.replace("track_length: 12.0", "track_length: 60.0"))

@@ -256,7 +256,7 @@ def test_damaged_ifc_is_exit_2_naming_the_line(
 def test_internal_errors_are_one_line_and_debug_shows_the_traceback(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    import apprentice.cli as cli
+    import apprentice.cli.primitives as cli
 
     def broken(_args: Any) -> int:
         raise ZeroDivisionError("a bug")

@@ -23,11 +23,11 @@ from fastapi.routing import APIRoute, APIWebSocketRoute
 from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
+from apprentice.cli.serve import register as add_server_commands
 from apprentice.jobs.run import run_job, run_site
 from apprentice.knowledge.kb import open_kb
 from apprentice.sequencing.teacher import SimulatedCoworker, Teacher
 from apprentice.server.app import create_app
-from apprentice.server.cli_server import add_server_commands
 from apprentice.server.users import UserStore
 
 from builders import sheathing_teacher, two_panel_sheathing

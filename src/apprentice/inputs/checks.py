@@ -59,8 +59,11 @@ def check_output_path(path: str | Path | None, what: str) -> None:
 
 
 def check_kb_path(path: str | Path | None) -> None:
-    """A SQLite knowledge base that exists and is writable, or can be created."""
+    """A SQLite knowledge base that exists and is writable, or can be created; a
+    ``postgresql://`` URL is checked when it is opened."""
     if path is None or str(path) == ":memory:":
+        return
+    if str(path).startswith(("postgresql://", "postgres://")):
         return
     p = Path(path)
     if p.is_dir():

@@ -176,6 +176,7 @@ def run_journaled_site(
     observers: Sequence[Handler] = (),
     proposal_policy: ProposalPolicy | None = None,
     approval_policy: ApprovalPolicy | None = None,
+    robot: str | None = None,
 ) -> None:
     """Run (or restore and go on with) one site of a journaled job."""
     finished = journal.finished_steps(index)
@@ -202,6 +203,7 @@ def run_journaled_site(
         journal=sink,
         proposal_policy=proposal_policy,
         approval_policy=approval_policy,
+        robot=robot,
     )
     session.subscribe(sink.observe)
     session.subscribe(result.metrics)
@@ -238,6 +240,7 @@ def run_journaled_job(
     twin_factory: Callable[[], Twin] | None = None,
     proposal_policy: ProposalPolicy | None = None,
     approval_policy: ApprovalPolicy | None = None,
+    robot: str | None = None,
 ) -> JobResult:
     result = JobResult()
     for index, site in enumerate(sites):
@@ -253,6 +256,7 @@ def run_journaled_job(
             observers=observers,
             proposal_policy=proposal_policy,
             approval_policy=approval_policy,
+            robot=robot,
         )
     journal.set_meta("status", "finished")
     return result

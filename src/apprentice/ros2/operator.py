@@ -24,6 +24,7 @@ from __future__ import annotations
 import json
 import queue
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -158,3 +159,48 @@ class RosOperator:
 
     def close(self) -> None:
         self.ros.close()
+
+
+def operate(site_paths: Sequence[str], *, kb: str | None, twin: str | None, by: str) -> int:
+    """``apprentice ros2 operate``: run the sites one after another, each decision
+    published and answered over ROS 2; the exit status (130 after Ctrl-C)."""
+    import random
+
+    from apprentice.knowledge.kb import open_kb
+    from apprentice.ros2 import require_rclpy
+    from apprentice.sequencing.events import DecisionRequested, PlanProposed
+    from apprentice.sequencing.session import Session
+    from apprentice.site.file import load_site
+    from apprentice.twin import make_twin
+
+    require_rclpy()
+    sites = [load_site(path) for path in site_paths]  # every file valid before the KB opens
+
+    def show(event: object) -> None:
+        if isinstance(event, DecisionRequested | PlanProposed):
+            d = event.decision
+            proposal = d.proposal.action if d.proposal is not None else "-"
+            print(
+                f"decision {d.id} ({d.kind}) {d.workpiece} {d.sda.key}: proposal {proposal}",
+                flush=True,
+            )
+
+    with open_kb(kb) as store:
+        for site in sites:
+            session = Session(site, store, make_twin(twin), rng=random.Random(site.simulation.seed))
+            session.subscribe(show)
+            operator = RosOperator(session, by=by)
+            try:
+                session.setup()
+                print(
+                    f"{site.name}: answer on /apprentice/approve|another_plan|cancel "
+                    "(std_srvs/Trigger) or /apprentice/command (JSON)",
+                    flush=True,
+                )
+                operator.serve()
+            except KeyboardInterrupt:
+                return 130
+            finally:
+                operator.close()
+                session.twin.close()
+    return 0

@@ -5,8 +5,9 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
+from apprentice.errors import InputError
 from apprentice.sequencing.events import StepRecorded, WorkpieceFinished
 
 
@@ -33,10 +34,27 @@ class JsonlLog:
             self._handle = None
 
 
-def read_log(path: str | Path) -> list[dict[str, object]]:
-    lines = []
-    with Path(path).open(encoding="utf-8") as handle:
-        for line in handle:
-            if line.strip():
-                lines.append(json.loads(line))
+def read_log(path: str | Path) -> list[dict[str, Any]]:
+    """A log's lines; a torn last line (a stop while writing it) is left out. A line that
+    is not a JSON object elsewhere is bad input (InputError naming the line)."""
+    lines: list[dict[str, Any]] = []
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read log ({exc})", file=str(path)) from None
+    rows = text.split("\n")
+    for number, row in enumerate(rows, start=1):
+        if not row.strip():
+            continue
+        try:
+            line = json.loads(row)
+        except json.JSONDecodeError as exc:
+            if number == len(rows):  # no newline after it: torn while written
+                break
+            raise InputError(
+                f"not JSON ({exc.msg})", file=str(path), field=f"line {number}"
+            ) from None
+        if not isinstance(line, dict):
+            raise InputError("expected a JSON object", file=str(path), field=f"line {number}")
+        lines.append(line)
     return lines

@@ -20,7 +20,6 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 if os.environ["MUJOCO_GL"].lower() in ("egl", "osmesa"):
     os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"].lower())
 
-import argparse
 import math
 import struct
 import subprocess
@@ -256,13 +255,3 @@ def render_snapshot(
     mujoco.mj_forward(model, data)
     pixels = render(model, data, twin.cell.xml, width, height, camera=camera)
     return write_png(out_png, pixels)
-
-
-# -- CLI -------------------------------------------------------------------------------
-def cmd_snapshot(args: argparse.Namespace) -> int:
-    from apprentice.site.file import load_site
-
-    site = load_site(args.site)
-    out = render_snapshot(site, args.out, args.width, args.height, camera=args.camera)
-    print(out)
-    return 0

@@ -1,6 +1,6 @@
 """``apprentice bim ...``: IFC import, export, framing and validation.
 
-Registered by :func:`add_bim_commands` on the top-level subparsers::
+Registered by :func:`register` on the top-level subparsers::
 
     apprentice bim import FILE.ifc --out site.yaml
     apprentice bim export site.yaml --out FILE.ifc [--schema IFC4|IFC4X3]
@@ -17,20 +17,13 @@ import argparse
 import json
 import re
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from apprentice.errors import InputError
 
-__all__ = ["add_bim_commands", "main"]
-
-Handler = Callable[[argparse.Namespace], int]
-
-
-def _guarded(handler: Handler) -> Handler:
-    # apprentice.cli.main reports every error (one line, exit 2, a JSON object with --json).
-    return handler
+__all__ = ["register", "warning_lines"]
 
 
 def _write_site_any(site: Any, out: str, schema: str, openings: Sequence[Any] = ()) -> None:
@@ -132,88 +125,28 @@ def cmd_frame(args: argparse.Namespace) -> int:
     return 0
 
 
-def _schema_errors(path: Path) -> list[dict[str, Any]]:
-    import ifcopenshell.validate
-
-    validate: Any = ifcopenshell.validate
-    logger = validate.json_logger()
-    validate.validate(str(path), logger, express_rules=True)
-    return [dict(s) for s in logger.statements if s.get("level", "error") == "error"]
-
-
-def _describe_statement(statement: dict[str, Any]) -> str:
-    from apprentice.bim.ifc_import import entity_label
-
-    instance = statement.get("instance")
-    where = ""
-    if instance is not None and hasattr(instance, "id"):
-        where = f"component {entity_label(instance)}: "
-    attribute = statement.get("attribute")
-    if attribute:
-        where += f"{attribute}: "
-    message = str(statement.get("message", ""))
-    message = message.split("Violated by")[0]  # express rules: keep the rule, drop the trace
-    return where + " ".join(message.split())
-
-
 def cmd_validate(args: argparse.Namespace) -> int:
     """Check an IFC against its schema and the robot attributes (or check a site file)."""
+    from apprentice.bim.validate import validate_file
     from apprentice.errors.rendering import shorten
-    from apprentice.inputs.checks import check_sites_runnable
 
-    path = Path(args.file)
-    report: dict[str, Any] = {"file": str(path), "valid": False}
-    site: Any = None
-    problems: list[str] = []
-    if path.suffix.lower() == ".ifc":
-        from apprentice.bim.ifc_import import load_ifc_site, open_ifc
-        from apprentice.bim.ifc_integrity import check_ifc_file
-
-        try:
-            check_ifc_file(path)  # truncated or damaged STEP text, reported like the rest
-        except InputError as error:
-            report["integrity_error"] = str(error)
-            if args.json:
-                sys.stdout.write(json.dumps(report) + "\n")
-            print(f"apprentice: error: {shorten(str(error))}", file=sys.stderr)
-            return 2
-        model = open_ifc(path)  # schema check (IFC4 / IFC4X3) and parse
-        report["schema"] = str(model.schema_identifier)
-        errors = _schema_errors(path)
-        report["schema_errors"] = [_describe_statement(s) for s in errors]
-        problems += [f"{path}: {text}" for text in report["schema_errors"]]
-        try:
-            site = load_ifc_site(path)
-            check_sites_runnable([site])  # every pose within reach of its device
-        except InputError as error:
-            report["robot_error"] = str(error)
-            problems.append(str(error))
-    else:
-        from apprentice.site.file import load_site
-
-        site = load_site(path)
-        check_sites_runnable([site])
-    if problems:
+    found = validate_file(args.file)
+    if found.problems:
         if args.json:
-            sys.stdout.write(json.dumps(report) + "\n")
-        for text in problems:
+            sys.stdout.write(json.dumps(found.report) + "\n")
+        for text in found.problems:
             print(f"apprentice: error: {shorten(text)}", file=sys.stderr)
         return 2
-    report.update(
-        valid=True,
-        targets=len(site.targets),
-        materials=len(site.materials),
-        instances=sum(1 for c in site.components if c.family != "workpiece"),
-    )
+    report = found.report
     if args.json:
         sys.stdout.write(json.dumps(report) + "\n")
     else:
         what = f"valid {report['schema']}, " if "schema" in report else "valid site, "
-        print(f"{path}: {what}robot-ready: {_summary(site)}")
+        print(f"{args.file}: {what}robot-ready: {_summary(found.site)}")
     return 0
 
 
-def add_bim_commands(subparsers: Any) -> argparse.ArgumentParser:
+def register(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``bim import|export|frame|validate`` under a ``bim`` subparser."""
     bim: argparse.ArgumentParser = subparsers.add_parser(
         "bim", help="read and write IFC, derive robot jobs from framing"
@@ -224,13 +157,13 @@ def add_bim_commands(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("file", help="IFC2X3 / IFC4 / IFC4X3 file with RBT_Table9 property sets")
     p.add_argument("--out", required=True, help="site file to write (.yaml, .yml, .json)")
     p.add_argument("--all-warnings", action="store_true", help=_ALL_WARNINGS)
-    p.set_defaults(func=_guarded(cmd_import))
+    p.set_defaults(func=cmd_import)
 
     p = sub.add_parser("export", help="site file -> IFC")
     p.add_argument("site", help="site file (.yaml, .yml, .json, .ifc)")
     p.add_argument("--out", required=True, help="IFC file to write")
     p.add_argument("--schema", choices=("IFC4", "IFC4X3"), default="IFC4")
-    p.set_defaults(func=_guarded(cmd_export))
+    p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("frame", help="plain framing IFC -> robot job (fasteners from rules)")
     p.add_argument(
@@ -244,23 +177,10 @@ def add_bim_commands(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the counts as one JSON object")
     p.add_argument("--wall", help="frame one wall: its GlobalId or Name, or wN (the N-th wall)")
     p.add_argument("--all-warnings", action="store_true", help=_ALL_WARNINGS)
-    p.set_defaults(func=_guarded(cmd_frame))
+    p.set_defaults(func=cmd_frame)
 
     p = sub.add_parser("validate", help="check an IFC (schema + robot attributes) or a site file")
     p.add_argument("file")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(func=_guarded(cmd_validate))
+    p.set_defaults(func=cmd_validate)
     return bim
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m apprentice.bim.bim_cli ...`` (the same as ``apprentice bim ...``)."""
-    parser = argparse.ArgumentParser(prog="apprentice")
-    add_bim_commands(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["bim", *(argv if argv is not None else sys.argv[1:])])
-    code: int = args.func(args)
-    return code
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

@@ -1,20 +1,18 @@
-"""``apprentice explain LOG STEP``: why the robot did what it did at one step of a log.
+"""Why the robot did what it did at one step of a decision log (``apprentice explain``).
 
-Reads a ``--log`` file (JSON Lines, one line per step) and prints the step's
-decision: who decided, what the robot proposed and on what evidence (matched
-key and session, exact / fuzzy / generalised / nearest / rule / prior, counts,
-successes and failures, co-workers, distance, confidence, reason), and what
-was executed with which outcome.
+:func:`explain_line` turns one line of a ``--log`` file (JSON Lines, one line per step)
+into the step's explanation: who decided, what the robot proposed and on what evidence
+(matched key and session, exact / fuzzy / generalised / nearest / rule / prior, counts,
+successes and failures, co-workers, distance, confidence, reason), and what was
+executed with which outcome. :func:`format_explanation` prints it for a terminal.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 from typing import Any
 
-from apprentice.errors import InputError
+__all__ = ["DEFAULT_TRANSITIONS", "explain_line", "format_explanation"]
 
 DEFAULT_TRANSITIONS = {
     "Start": "default transition 5: the next target in BIM order; its upper arrays are built",
@@ -22,37 +20,6 @@ DEFAULT_TRANSITIONS = {
     "return_transit": "default transitions 1 and 3: the instance's bottom SDA is all zero",
     "return_upper_layer": "default transition 1: the transit SDA is all zero",
 }
-
-
-def register(subparsers: Any) -> None:
-    p = subparsers.add_parser("explain", help="why the robot proposed what it did at one step")
-    p.add_argument("log", help="a --log file (JSON Lines)")
-    p.add_argument(
-        "step",
-        type=int,
-        help="the step number (the log's 'step'; in a log appended by several runs, the last)",
-    )
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(func=cmd_explain)
-
-
-def _read(path: str) -> list[dict[str, Any]]:
-    lines: list[dict[str, Any]] = []
-    try:
-        with open(path, encoding="utf-8") as handle:
-            for number, text in enumerate(handle, 1):
-                if not text.strip():
-                    continue
-                try:
-                    line = json.loads(text)
-                except json.JSONDecodeError as exc:
-                    raise InputError(f"line {number} is not JSON ({exc})", file=path) from None
-                if not isinstance(line, dict):
-                    raise InputError(f"line {number} is not a JSON object", file=path)
-                lines.append(line)
-    except OSError as exc:
-        raise InputError(f"cannot read log ({exc.strerror})", file=path) from None
-    return lines
 
 
 def explain_line(line: dict[str, Any]) -> dict[str, Any]:
@@ -144,18 +111,3 @@ def format_explanation(data: dict[str, Any]) -> str:
     out.append(f"  executed     {data['primitive']} -> {data['outcome']}")
     out.append(f"  why          {data['why']}")
     return "\n".join(out)
-
-
-def cmd_explain(args: argparse.Namespace) -> int:
-    lines = _read(args.log)
-    matches = [line for line in lines if line.get("step") == args.step]
-    if not matches:
-        steps = [int(line["step"]) for line in lines if isinstance(line.get("step"), int)]
-        span = f"steps {min(steps)}..{max(steps)}" if steps else "no steps"
-        raise InputError(f"no step {args.step} in the log ({span})", file=args.log, field="step")
-    data = explain_line(matches[-1])
-    if args.json:
-        sys.stdout.write(json.dumps(data, separators=(",", ":")) + "\n")
-    else:
-        print(format_explanation(data))
-    return 0

@@ -1,19 +1,20 @@
-"""``apprentice serve`` and ``apprentice users``: the operator app's commands.
+"""``apprentice serve`` and ``apprentice users``: the operator app and who may use it.
 
-``add_server_commands(subparsers)`` registers both on the main parser's
-subparsers; each sets ``func`` (``args -> exit code``) as its default.
+``serve`` builds the job's :class:`~apprentice.jobs.options.JobOptions` and calls
+:func:`apprentice.server.run.serve`; ``users add | list | remove`` edit the users file.
 """
 
 from __future__ import annotations
 
 import argparse
-import ipaddress
 import os
 import sys
 from pathlib import Path
 from typing import Any
 
+from apprentice.cli.common import add_policy_flags, policy_fields
 from apprentice.errors import ApprenticeError
+from apprentice.jobs.options import JobOptions
 
 DEFAULT_USERS = "apprentice-users.json"
 
@@ -31,7 +32,7 @@ def _add_users_option(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def add_server_commands(subparsers: Any) -> None:
+def register(subparsers: Any) -> None:
     """Register ``serve`` and ``users`` on an ``argparse`` subparsers object."""
     serve = subparsers.add_parser(
         "serve",
@@ -73,9 +74,7 @@ def add_server_commands(subparsers: Any) -> None:
         help="take the BIM's target order without asking",
     )
     _add_users_option(serve)
-    from apprentice import learning_cli
-
-    learning_cli.add_flags(serve)
+    add_policy_flags(serve)
     serve.set_defaults(func=serve_command)
 
     users = subparsers.add_parser("users", help="manage the operator app's users and tokens")
@@ -142,80 +141,25 @@ def users_remove_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def _is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
-
-
 def serve_command(args: argparse.Namespace) -> int:
-    try:
-        import uvicorn
-
-        from apprentice.server.app import create_app
-    except ImportError as exc:  # pragma: no cover - depends on the install
-        return _error(
-            f"the operator app needs the server extra: pip install 'apprentice[server]' ({exc})"
-        )
-    from apprentice.inputs.checks import check_kb_path, check_sites_runnable
-    from apprentice.knowledge.kb import open_kb
-    from apprentice.learning_cli import approval_factory, proposal_policy_of
-    from apprentice.server.users import UserStore
-    from apprentice.site.file import load_site
+    from apprentice.server.run import serve
 
     try:
-        sites = [load_site(path) for path in args.sites]
-        check_sites_runnable(sites)  # poses within reach, KB path usable: before opening it
-        check_kb_path(args.kb)
-        users = UserStore(_users_path(args))
-        twin = args.twin or os.environ.get("APPRENTICE_TWIN") or "kinematic"
-        journal = None
-        if args.journal:
-            from apprentice.jobs.serving import open_served_journal
-
-            journal = open_served_journal(args.journal, args.sites, args.kb, twin)
-        learning, approval = proposal_policy_of(args), approval_factory(args)()
-        kb = open_kb(args.kb, cache=args.cache)
-    except ApprenticeError as exc:
-        return _error(exc)
-    if not users.users():
-        print(
-            f"apprentice: warning: {_users_path(args)} has no users; nobody can sign in. "
-            "Add one with: apprentice users add NAME --role operator",
-            file=sys.stderr,
-        )
-    if not _is_loopback(args.host):
-        print(
-            f"apprentice: warning: binding {args.host} exposes the app to the network; "
-            "put it behind TLS and pass --allow-origin",
-            file=sys.stderr,
-        )
-    try:
-        app = create_app(
-            sites,
-            kb,
-            users,
-            twin=twin,
-            allowed_origins=args.allow_origin,
-            confirm_targets=not args.no_confirm_targets,
-            journal=journal,
-            proposal_policy=learning,
-            approval_policy=approval,
+        options = JobOptions(
+            sites=tuple(args.sites),
+            twin=args.twin,
+            kb=args.kb,
+            cache=args.cache,
+            journal=args.journal,
+            **policy_fields(args),
         )
     except ApprenticeError as exc:
         return _error(exc)
-    print(
-        f"apprentice: operator app on http://{args.host}:{args.port}/ "
-        f"({len(sites)} site(s), knowledge base {args.kb})",
-        file=sys.stderr,
+    return serve(
+        options,
+        users_path=_users_path(args),
+        host=args.host,
+        port=args.port,
+        allowed_origins=args.allow_origin,
+        confirm_targets=not args.no_confirm_targets,
     )
-    try:
-        uvicorn.run(app, host=args.host, port=args.port, log_level="info")
-    finally:
-        kb.close()
-        if journal is not None:
-            journal.journal.close()
-    return 0

@@ -1,4 +1,5 @@
-"""``apprentice ros2 ...`` commands (registered by cli.py; heavy imports happen on use)."""
+"""``apprentice ros2 cell | operate``: the simulated cell as a ROS 2 node, and sites answered
+over ROS 2 (rclpy and the cell load when a command runs, not when the parser is built)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import time
 from typing import Any
 
 
-def _cmd_cell(args: argparse.Namespace) -> int:
+def cmd_cell(args: argparse.Namespace) -> int:
     from apprentice.ros2 import require_rclpy
     from apprentice.site.file import load_site
 
@@ -51,50 +52,10 @@ def _cmd_cell(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_operate(args: argparse.Namespace) -> int:
-    import random
+def cmd_operate(args: argparse.Namespace) -> int:
+    from apprentice.ros2.operator import operate
 
-    from apprentice.knowledge import open_kb
-    from apprentice.ros2 import require_rclpy
-    from apprentice.sequencing.events import DecisionRequested, PlanProposed
-    from apprentice.sequencing.session import Session
-    from apprentice.site.file import load_site
-    from apprentice.twin import make_twin
-
-    require_rclpy()
-    sites = [load_site(path) for path in args.sites]  # every file valid before the KB opens
-    from apprentice.ros2.operator import RosOperator
-
-    def show(event: object) -> None:
-        if isinstance(event, DecisionRequested | PlanProposed):
-            d = event.decision
-            proposal = d.proposal.action if d.proposal is not None else "-"
-            print(
-                f"decision {d.id} ({d.kind}) {d.workpiece} {d.sda.key}: proposal {proposal}",
-                flush=True,
-            )
-
-    with open_kb(args.kb) as kb:
-        for site in sites:
-            session = Session(
-                site, kb, make_twin(args.twin), rng=random.Random(site.simulation.seed)
-            )
-            session.subscribe(show)
-            operator = RosOperator(session, by=args.by)
-            try:
-                session.setup()
-                print(
-                    f"{site.name}: answer on /apprentice/approve|another_plan|cancel "
-                    "(std_srvs/Trigger) or /apprentice/command (JSON)",
-                    flush=True,
-                )
-                operator.serve()
-            except KeyboardInterrupt:
-                return 130
-            finally:
-                operator.close()
-                session.twin.close()
-    return 0
+    return operate(args.sites, kb=args.kb, twin=args.twin, by=args.by)
 
 
 def register(subparsers: Any) -> None:
@@ -110,7 +71,7 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--speed", type=float, default=1.0, help="trajectories run this many times real time"
     )
-    p.set_defaults(func=_cmd_cell)
+    p.set_defaults(func=cmd_cell)
     p = sub.add_parser(
         "operate", help="run sites whose decisions are published and answered over ROS 2"
     )
@@ -118,4 +79,4 @@ def register(subparsers: Any) -> None:
     p.add_argument("--kb", help="knowledge base (SQLite, created if missing; memory if omitted)")
     p.add_argument("--twin", choices=("kinematic", "mujoco", "ros2"), help="twin backend")
     p.add_argument("--by", default="ros2-operator", help="who answers through the services")
-    p.set_defaults(func=_cmd_operate)
+    p.set_defaults(func=cmd_operate)

@@ -1,0 +1,7 @@
+"""``python -m apprentice.cli ...`` is ``apprentice ...``."""
+
+import sys
+
+from apprentice.cli import main
+
+sys.exit(main())
