@@ -45,7 +45,7 @@ from apprentice.errors import PlanningError
 from apprentice.planning.checking import CollisionChecker, HeldPart
 from apprentice.planning.ik import IKSolution, IKSolver
 from apprentice.planning.ompl_search import PLANNERS, ompl_path
-from apprentice.planning.timing import topp
+from apprentice.planning.timing import densify, time_parameterise, topp
 from apprentice.scene.pose import Pose
 from apprentice.twin.cell_model import (
     CellModel,
@@ -133,85 +133,6 @@ class MotionPlan:
 
 #: How far (m) a carry route may first slide the board away from the robot's base.
 SLIDE_OUT = 0.4
-
-
-# -- trajectories --------------------------------------------------------------
-def densify(path: np.ndarray, spacing: float) -> np.ndarray:
-    """Linear joint interpolation so that consecutive waypoints differ <= ``spacing``."""
-    out = [path[0]]
-    for a, b in zip(path[:-1], path[1:], strict=True):
-        steps = max(1, math.ceil(float(np.max(np.abs(b - a))) / spacing))
-        for k in range(1, steps + 1):
-            out.append(a + (b - a) * (k / steps))
-    return np.array(out)
-
-
-def _trapezoid(tau: np.ndarray, ramp: float) -> np.ndarray:
-    """Times of a rest-to-rest move through cumulative full-speed times ``tau``."""
-    total = float(tau[-1])
-    accel = 1.0 / ramp  # normalised speed 1 reached after `ramp`
-    times = np.zeros(len(tau))
-    if total >= ramp:  # ramp up (covers ramp/2 of the distance), cruise, ramp down
-        d_ramp = ramp / 2.0
-        end = total + ramp
-        for k, s in enumerate(tau):
-            if s <= d_ramp:
-                times[k] = math.sqrt(2.0 * s / accel)
-            elif s >= total - d_ramp:
-                times[k] = end - math.sqrt(2.0 * max(total - s, 0.0) / accel)
-            else:
-                times[k] = ramp + (s - d_ramp)
-    else:  # triangle
-        half = total / 2.0
-        peak = math.sqrt(2.0 * half / accel)
-        for k, s in enumerate(tau):
-            if s <= half:
-                times[k] = math.sqrt(2.0 * s / accel)
-            else:
-                times[k] = 2.0 * peak - math.sqrt(2.0 * max(total - s, 0.0) / accel)
-    return times
-
-
-#: The trajectory comes to rest where the path turns by more than this (rad).
-CORNER = 0.35
-
-
-def time_parameterise(
-    path: np.ndarray, speed: np.ndarray, ramp: float = 0.3, minimum: float = 0.2
-) -> np.ndarray:
-    """Waypoint times: joint speed limits along the path, trapezoidal ramps.
-
-    ``tau`` is the time each piece takes at full speed. The path is split where it
-    turns sharply (IK waypoints and OMPL vertices can meet at an angle); each part
-    accelerates for ``ramp`` seconds, cruises and comes to rest, so the servos
-    never have to reverse a joint at full speed.
-    """
-    if len(path) == 1:
-        return np.array([0.0])
-    steps = np.diff(path, axis=0)
-    pieces = np.maximum(np.max(np.abs(steps) / speed, axis=1), 1e-4)
-    scaled = steps / speed
-    norms = np.linalg.norm(scaled, axis=1)
-    cuts = [0]
-    for k in range(1, len(steps)):
-        if norms[k] < 1e-9 or norms[k - 1] < 1e-9:
-            continue
-        cos = float(np.dot(scaled[k], scaled[k - 1]) / (norms[k] * norms[k - 1]))
-        if cos < math.cos(CORNER):
-            cuts.append(k)
-    cuts.append(len(steps))
-    times = np.zeros(len(path))
-    offset = 0.0
-    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
-        tau = np.concatenate(([0.0], np.cumsum(pieces[a:b])))
-        part = _trapezoid(tau, ramp)
-        times[a : b + 1] = offset + part
-        offset = float(times[b])
-    for k in range(1, len(times)):
-        times[k] = max(times[k], times[k - 1] + 1e-3)
-    if times[-1] < minimum:
-        times *= minimum / times[-1]
-    return times
 
 
 def max_deviation(a: np.ndarray, b: np.ndarray, samples: int = 64) -> float:
