@@ -884,13 +884,13 @@ _values = st.recursive(
 @settings(max_examples=400, deadline=None)
 @given(st.dictionaries(_keys, _values, min_size=1, max_size=5))
 def test_the_large_site_yaml_writer_reads_back_equal(mapping: dict[str, Any]) -> None:
-    from apprentice.site.file import _yaml_text
+    from apprentice.site.file.writer import _yaml_text
 
     assert yaml.safe_load(_yaml_text(mapping)) == mapping
 
 
 def test_the_large_site_yaml_writer_keeps_the_site_layout() -> None:
-    from apprentice.site.file import _FlowMap, _yaml_text
+    from apprentice.site.file.writer import _FlowMap, _yaml_text
 
     text = _yaml_text(
         {
