@@ -22,14 +22,12 @@ import logging
 import re
 from collections.abc import AsyncIterator, Callable, Sequence
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 from urllib.parse import urlsplit
 
-from fastapi import Depends, FastAPI, HTTPException, Query, Request, WebSocket
+from fastapi import FastAPI, HTTPException, Query, Request, WebSocket
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, JSONResponse, Response
-from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
-from pydantic import BaseModel, Field
 from starlette.websockets import WebSocketDisconnect
 
 from apprentice.jobs.serving import ServedJournal
@@ -37,85 +35,26 @@ from apprentice.knowledge.kb import KnowledgeBase
 from apprentice.primitives.registry import Registry
 from apprentice.sequencing.approval import ApprovalPolicy
 from apprentice.server import security
+from apprentice.server.access import AnyUser, Operator, Supervisor, _sign_in
+from apprentice.server.bodies import (
+    ChoiceBody,
+    ForgetBody,
+    PlanBody,
+    PolicyBody,
+    TargetBody,
+    Version,
+)
+from apprentice.server.hub import Hub, _Client
 from apprentice.server.job import Job
 from apprentice.server.job_types import ActionError, Snapshot
 from apprentice.server.static_files import StaticFiles
-from apprentice.server.users import User, UserStore
+from apprentice.server.users import UserStore
 from apprentice.site.model import Site
 from apprentice.twin.base import Twin
 
 log = logging.getLogger("apprentice.server")
 
 STATIC = Path(__file__).with_name("static")
-
-
-# -- broadcasting --------------------------------------------------------------------
-class _Client:
-    """One WebSocket; it is always sent the newest state (older ones are skipped)."""
-
-    def __init__(self, websocket: WebSocket, user: User) -> None:
-        self.websocket = websocket
-        self.user = user
-        self.latest: Snapshot | None = None
-        self.sent = -1
-        self.wake = asyncio.Event()
-
-    def offer(self, snapshot: Snapshot) -> None:
-        if self.latest is None or snapshot.version > self.latest.version:
-            self.latest = snapshot
-            self.wake.set()
-
-    async def pump(self) -> None:
-        while True:
-            await self.wake.wait()
-            self.wake.clear()
-            snapshot = self.latest
-            if snapshot is not None and snapshot.version > self.sent:
-                self.sent = snapshot.version
-                await self.websocket.send_text(snapshot.text)
-
-
-class Hub:
-    def __init__(self) -> None:
-        self.clients: set[_Client] = set()
-
-    def publish(self, snapshot: Snapshot) -> None:
-        for client in list(self.clients):
-            client.offer(snapshot)
-
-
-# -- request bodies ------------------------------------------------------------------
-class ChoiceBody(BaseModel):
-    choice: str = Field(description="a primitive of the decision's options, e.g. 'Reach(material)'")
-    parameters: dict[str, Any] | None = Field(
-        default=None, description="parameter prompts: {'component': material name}"
-    )
-
-
-class TargetBody(BaseModel):
-    target: str = Field(description="a remaining target workpiece to work on next")
-
-
-class PlanBody(BaseModel):
-    alternative: int = Field(ge=0, description="the earlier plan's alternative number")
-
-
-class ForgetBody(BaseModel):
-    session: str = Field(description="the session of the key, e.g. 'M'")
-    sda: str = Field(description="the SDA key")
-    primitive: str | None = Field(default=None, description="one mapping; none: every one")
-    coworker: str | None = Field(default=None, description="only what this co-worker taught")
-
-
-Version = Annotated[
-    int | None, Query(description="the decision's version as shown (409 if it changed since)")
-]
-
-
-class PolicyBody(BaseModel):
-    mode: Literal["ask-every-step", "auto-approval"]
-    include_irreversible: bool = False
-    min_count: int = Field(default=1, ge=1)
 
 
 def _default_origin_ok(origin: str, host: str | None) -> bool:
@@ -135,77 +74,6 @@ class RedactTokens(logging.Filter):
                 self._TOKEN.sub(r"\1***", a) if isinstance(a, str) else a for a in record.args
             )
         return True
-
-
-# -- access ---------------------------------------------------------------------------
-_bearer = HTTPBearer(auto_error=False, description="a token from `apprentice users add`")
-
-
-def current_user(
-    request: Request,
-    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
-) -> User:
-    """Any signed-in user (viewers included)."""
-    if credentials is None:
-        raise HTTPException(
-            401,
-            "missing token (Authorization: Bearer <token>)",
-            headers={"WWW-Authenticate": "Bearer"},
-        )
-    user = _sign_in(request.app, credentials.credentials, request)
-    if user is None:
-        raise HTTPException(401, "invalid token", headers={"WWW-Authenticate": "Bearer"})
-    return user
-
-
-def _sign_in(app: FastAPI, token: str | None, request: Request | WebSocket) -> User | None:
-    """The token's user (or None); 429 with Retry-After when sign-ins are rate-limited."""
-    address = request.client.host if request.client is not None else "?"
-    try:
-        return security.sign_in(app.state.users, app.state.sign_in_limiter, token, address)
-    except security.SignInRefused as refused:
-        log.warning("sign-in refused from %s: rate limited", address)
-        raise HTTPException(
-            429, refused.reason, headers={"Retry-After": str(refused.retry_after)}
-        ) from None
-
-
-AnyUser = Annotated[User, Depends(current_user)]
-
-
-def require_operator(request: Request, user: AnyUser) -> User:
-    """An operator or supervisor: viewers get 403 (logged with their name)."""
-    if not user.can("operator"):
-        log.warning(
-            "%s (%s) refused: %s %s needs an operator",
-            user.name,
-            user.role,
-            request.method,
-            request.url.path,
-        )
-        detail = f"{user.name} is a {user.role}: viewers cannot act"
-        job: Job = request.app.state.job
-        job.refused(user, request.url.path.rsplit("/", 1)[-1], 403, detail)
-        raise HTTPException(403, detail)
-    return user
-
-
-def require_supervisor(request: Request, user: AnyUser) -> User:
-    if not user.can("supervisor"):
-        log.warning(
-            "%s (%s) refused: switching the approval policy needs a supervisor",
-            user.name,
-            user.role,
-        )
-        detail = f"{user.name} is a {user.role}: only a supervisor switches the approval policy"
-        job: Job = request.app.state.job
-        job.refused(user, "policy", 403, detail)
-        raise HTTPException(403, detail)
-    return user
-
-
-Operator = Annotated[User, Depends(require_operator)]
-Supervisor = Annotated[User, Depends(require_supervisor)]
 
 
 def create_app(
