@@ -11,54 +11,45 @@ Every route except the page, its static files, ``/api/health`` and the OpenAPI
 schema needs a bearer token (``users.py``); the WebSocket takes the token as a
 ``token`` query parameter and checks ``Origin``. Viewers read, operators act,
 supervisors also switch the auto-approval policy.
+
+The app is put together here (:func:`create_app`: middleware, log redaction,
+the routes of ``routes/`` one resource at a time); the served job's state
+machine is ``job.py`` (its JSON views ``job_views.py``), the WebSocket hub
+``hub.py``, the request bodies ``bodies.py`` and the token checks ``access.py``.
 """
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
-import json
 import logging
 import re
 from collections.abc import AsyncIterator, Callable, Sequence
-from pathlib import Path
-from typing import Annotated, Any
-from urllib.parse import urlsplit
+from typing import Any
 
-from fastapi import FastAPI, HTTPException, Query, Request, WebSocket
-from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import FileResponse, JSONResponse, Response
-from starlette.websockets import WebSocketDisconnect
+from fastapi import FastAPI, Request
+from fastapi.responses import Response
 
 from apprentice.jobs.serving import ServedJournal
 from apprentice.knowledge.kb import KnowledgeBase
 from apprentice.primitives.registry import Registry
 from apprentice.sequencing.approval import ApprovalPolicy
 from apprentice.server import security
-from apprentice.server.access import AnyUser, Operator, Supervisor, _sign_in
-from apprentice.server.bodies import (
-    ChoiceBody,
-    ForgetBody,
-    PlanBody,
-    PolicyBody,
-    TargetBody,
-    Version,
-)
-from apprentice.server.hub import Hub, _Client
+from apprentice.server.hub import Hub
 from apprentice.server.job import Job
-from apprentice.server.job_types import ActionError, Snapshot
-from apprentice.server.static_files import StaticFiles
+from apprentice.server.routes.auth import register_auth_routes
+from apprentice.server.routes.cell import register_cell_routes
+from apprentice.server.routes.decisions import register_decision_routes
+from apprentice.server.routes.job import register_job_routes
+from apprentice.server.routes.knowledge import register_knowledge_routes
+from apprentice.server.routes.live import register_live_routes
+from apprentice.server.routes.plans import register_plan_routes
+from apprentice.server.routes.static import STATIC, register_static_routes
 from apprentice.server.users import UserStore
 from apprentice.site.model import Site
 from apprentice.twin.base import Twin
 
-log = logging.getLogger("apprentice.server")
-
-STATIC = Path(__file__).with_name("static")
-
-
-def _default_origin_ok(origin: str, host: str | None) -> bool:
-    return bool(host) and urlsplit(origin).netloc.lower() == (host or "").lower()
+#: ``Job`` and ``STATIC`` are imported from here by the benchmarks.
+__all__ = ["STATIC", "Job", "RedactTokens", "create_app"]
 
 
 class RedactTokens(logging.Filter):
@@ -145,268 +136,12 @@ def create_app(
             response.headers["Cache-Control"] = "no-cache"
         return response
 
-    def _json(snapshot: Snapshot) -> Response:
-        return Response(snapshot.text, media_type="application/json")
-
-    async def _run(fn: Callable[[], Snapshot]) -> Response:
-        try:
-            snapshot = await run_in_threadpool(fn)
-        except ActionError as error:
-            if error.snapshot is not None:
-                hub.publish(error.snapshot)
-            return JSONResponse(error.body(), status_code=error.status)
-        hub.publish(snapshot)
-        return _json(snapshot)
-
-    # -- the page ---------------------------------------------------------------
-    @app.get("/", include_in_schema=False)
-    def index() -> FileResponse:
-        return FileResponse(STATIC / "index.html", media_type="text/html")
-
-    static_files = StaticFiles(STATIC)
-
-    @app.get("/static/{path:path}", include_in_schema=False)
-    def static(path: str, request: Request) -> Response:
-        return static_files.response(request, path)
-
-    @app.get("/api/health", tags=["meta"])
-    def health() -> dict[str, Any]:
-        return {"ok": True}
-
-    # -- reading --------------------------------------------------------------------
-    @app.get("/api/me", tags=["read"])
-    def me(user: AnyUser) -> dict[str, Any]:
-        return user.to_json()
-
-    @app.get("/api/state", tags=["read"], summary="Everything a screen shows")
-    def state(user: AnyUser) -> Response:
-        return _json(job.snapshot())
-
-    @app.get("/api/site", tags=["read"], summary="Static geometry of a site (design poses)")
-    def site(user: AnyUser, index: int | None = None) -> Any:
-        try:
-            return job.site_json(index)
-        except ActionError as error:
-            return JSONResponse(error.body(), status_code=error.status)
-
-    @app.get(
-        "/api/cell",
-        tags=["read"],
-        summary="The MuJoCo cell model (bodies, geoms, joints per device) and joint angles",
-    )
-    async def cell(user: AnyUser) -> Response:
-        try:
-            data = await run_in_threadpool(job.cell_json)
-        except ActionError as error:
-            return JSONResponse(error.body(), status_code=error.status)
-        hub.publish(await run_in_threadpool(job.refresh))
-        return JSONResponse(data)
-
-    @app.get("/api/log", tags=["read"], summary="Step log lines after a step number")
-    def step_log(
-        user: AnyUser, after: int = 0, limit: Annotated[int, Query(ge=1, le=5000)] = 500
-    ) -> dict[str, Any]:
-        return job.log_json(after, limit)
-
-    @app.get("/api/metrics", tags=["read"], summary="Counts and Eq. 4-7 metrics")
-    def metrics(user: AnyUser) -> dict[str, Any]:
-        return job.metrics_json()
-
-    @app.get("/api/knowledge", tags=["read"], summary="The knowledge browser")
-    def knowledge(
-        user: AnyUser,
-        session: str | None = None,
-        q: str | None = None,
-        limit: Annotated[int, Query(ge=1, le=2000)] = 200,
-        offset: Annotated[int, Query(ge=0)] = 0,
-    ) -> dict[str, Any]:
-        return job.knowledge_json(session, q, limit, offset)
-
-    # -- acting -----------------------------------------------------------------------
-    @app.post(
-        "/api/decisions/{decision}/approve",
-        tags=["act"],
-        summary="Approve the proposal or plan, or confirm the suggested target",
-    )
-    async def approve(decision: int, user: Operator, version: Version = None) -> Response:
-        return await _run(lambda: job.act(user, "approve", decision, version=version))
-
-    @app.post(
-        "/api/decisions/{decision}/approve-with-plan",
-        tags=["act"],
-        summary="Approve the proposal and the plan shown with it (one confirmation)",
-    )
-    async def approve_with_plan(decision: int, user: Operator, version: Version = None) -> Response:
-        return await _run(lambda: job.act(user, "approve_with_plan", decision, version=version))
-
-    @app.post(
-        "/api/decisions/{decision}/confirm-target",
-        tags=["act"],
-        summary="Confirm the BIM's suggested target (approve a target decision)",
-    )
-    async def confirm_target(decision: int, user: Operator, version: Version = None) -> Response:
-        return await _run(lambda: job.act(user, "approve", decision, version=version))
-
-    @app.post("/api/decisions/{decision}/reselect-target", tags=["act"])
-    async def reselect_target(
-        decision: int, body: TargetBody, user: Operator, version: Version = None
-    ) -> Response:
-        return await _run(
-            lambda: job.act(user, "reselect_target", decision, target=body.target, version=version)
-        )
-
-    @app.post(
-        "/api/decisions/{decision}/reject",
-        tags=["act"],
-        summary="Reject the proposal and choose another primitive",
-    )
-    async def reject(
-        decision: int, body: ChoiceBody, user: Operator, version: Version = None
-    ) -> Response:
-        return await _run(
-            lambda: job.act(
-                user,
-                "reject",
-                decision,
-                choice=body.choice,
-                parameters=body.parameters,
-                version=version,
-            )
-        )
-
-    @app.post(
-        "/api/decisions/{decision}/demonstrate",
-        tags=["act"],
-        summary="Choose a primitive (a demonstration, or the proposal itself)",
-    )
-    async def demonstrate(
-        decision: int, body: ChoiceBody, user: Operator, version: Version = None
-    ) -> Response:
-        return await _run(
-            lambda: job.act(
-                user,
-                "demonstrate",
-                decision,
-                choice=body.choice,
-                parameters=body.parameters,
-                version=version,
-            )
-        )
-
-    @app.post("/api/decisions/{decision}/another-plan", tags=["act"])
-    async def another_plan(decision: int, user: Operator, version: Version = None) -> Response:
-        return await _run(lambda: job.act(user, "another_plan", decision, version=version))
-
-    @app.post(
-        "/api/decisions/{decision}/use-plan",
-        tags=["act"],
-        summary="Go back to a plan shown before for this choice (it is offered again)",
-    )
-    async def use_plan(
-        decision: int, body: PlanBody, user: Operator, version: Version = None
-    ) -> Response:
-        return await _run(
-            lambda: job.act(
-                user, "use_plan", decision, version=version, alternative=body.alternative
-            )
-        )
-
-    @app.post(
-        "/api/decisions/{decision}/cancel",
-        tags=["act"],
-        summary="Cancel the chosen primitive before it executes",
-    )
-    async def cancel(decision: int, user: Operator, version: Version = None) -> Response:
-        return await _run(lambda: job.act(user, "cancel", decision, version=version))
-
-    @app.post("/api/pause", tags=["act"], summary="Pause: no approvals until a supervisor resumes")
-    async def pause(user: Operator) -> Response:
-        return await _run(lambda: job.set_halt(user, "paused"))
-
-    @app.post(
-        "/api/stop",
-        tags=["act"],
-        summary="Stop: no approvals, the twin told to stop, until a supervisor resumes",
-    )
-    async def stop(user: Operator) -> Response:
-        return await _run(lambda: job.set_halt(user, "stopped"))
-
-    @app.post("/api/resume", tags=["act"], summary="Resume after a pause or stop (supervisors)")
-    async def resume(user: Supervisor) -> Response:
-        return await _run(lambda: job.set_halt(user, "running"))
-
-    @app.post(
-        "/api/knowledge/forget",
-        tags=["act"],
-        summary="Forget one mapping or one co-worker's teaching under a key (supervisors)",
-    )
-    async def forget(body: ForgetBody, user: Supervisor) -> Response:
-        def run() -> Snapshot:
-            removed, snapshot = job.forget(
-                user, body.session, body.sda, body.primitive, body.coworker
-            )
-            forgotten[0] = removed
-            return snapshot
-
-        forgotten = [0]
-        response = await _run(run)
-        if response.status_code == 200:
-            return JSONResponse({"removed": forgotten[0], "keys": job.kb.size()})
-        return response
-
-    @app.put("/api/policy", tags=["act"], summary="Switch auto-approval (supervisors)")
-    async def policy(body: PolicyBody, user: Supervisor) -> Response:
-        return await _run(
-            lambda: job.set_policy(
-                user,
-                body.mode,
-                include_irreversible=body.include_irreversible,
-                min_count=body.min_count,
-            )
-        )
-
-    # -- live state ---------------------------------------------------------------------
-    @app.websocket("/ws")
-    async def live(websocket: WebSocket, token: str | None = None) -> None:
-        origin = websocket.headers.get("origin")
-        if origin is not None:
-            allowed = (
-                _default_origin_ok(origin, websocket.headers.get("host"))
-                if origins is None
-                else origin.rstrip("/").lower() in origins
-            )
-            if not allowed:
-                log.warning("websocket refused: origin %s not allowed", origin)
-                await websocket.close(code=1008, reason="origin not allowed")
-                return
-        try:
-            user = await run_in_threadpool(_sign_in, app, token, websocket)
-        except HTTPException:  # rate limited
-            await websocket.close(code=1013, reason="too many failed sign-ins")
-            return
-        if user is None:
-            log.warning("websocket refused: %s token", "missing" if not token else "invalid")
-            await websocket.close(code=1008, reason="missing or invalid token")
-            return
-        await websocket.accept()
-        removed = asyncio.create_task(security.close_when_removed(websocket, users, token))
-        client = _Client(websocket, user)
-        await websocket.send_text(json.dumps({"type": "hello", "user": user.to_json()}))
-        hub.clients.add(client)
-        client.offer(await run_in_threadpool(job.snapshot))
-        pump = asyncio.create_task(client.pump())
-        try:
-            while True:
-                message = await websocket.receive_text()
-                if message == "ping":
-                    await websocket.send_text('{"type":"pong"}')
-        except WebSocketDisconnect:
-            pass
-        finally:
-            hub.clients.discard(client)
-            removed.cancel()
-            pump.cancel()
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await pump
-
+    register_static_routes(app)
+    register_auth_routes(app)
+    register_job_routes(app, job, hub)
+    register_cell_routes(app, job, hub)
+    register_knowledge_routes(app, job, hub)
+    register_decision_routes(app, job, hub)
+    register_plan_routes(app, job, hub)
+    register_live_routes(app, job, hub, users, origins)
     return app
