@@ -9,7 +9,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Protocol
 
 if TYPE_CHECKING:
-    from apprentice.sequencing.session import PendingDecision
+    from apprentice.sequencing.decisions import PendingDecision
 
 
 class ApprovalPolicy(Protocol):

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from apprentice.sequencing.session import PendingDecision, StepRecord
+    from apprentice.sequencing.decisions import PendingDecision, StepRecord
     from apprentice.twin.base import Plan
 
 
