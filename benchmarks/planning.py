@@ -51,7 +51,7 @@ from apprentice.reproduce import load_inputs
 from apprentice.scene.pose import Pose
 from apprentice.site.model import Obstacle, Site
 from apprentice.twin.base import MotionRequest
-from apprentice.twin.mujoco_twin import MujocoTwin
+from apprentice.twin.mujoco.backend import MujocoTwin
 
 GOALS = {"carry_median_ms": 50.0, "carry_p95_ms": 250.0, "alternative_p95_ms": 200.0}
 GOAL_SUCCESS = 0.99

@@ -13,8 +13,8 @@ pytest.importorskip("cv2")
 import mujoco
 
 from apprentice.reproduce import load_inputs
-from apprentice.twin.markers import MarkerSensor, marker_cell, marker_errors
-from apprentice.twin.mujoco_twin import MujocoTwin
+from apprentice.twin.mujoco.backend import MujocoTwin
+from apprentice.twin.mujoco.markers import MarkerSensor, marker_cell, marker_errors
 
 pytestmark = pytest.mark.mujoco
 

@@ -25,7 +25,7 @@ from apprentice.site.model import Fault, Noise, Simulation, Site
 from apprentice.twin import BACKENDS, make_twin
 from apprentice.twin.base import MotionRequest, Plan
 from apprentice.twin.kinematic import KinematicTwin
-from apprentice.twin.mujoco_twin import MujocoTwin
+from apprentice.twin.mujoco.backend import MujocoTwin
 
 pytestmark = pytest.mark.mujoco
 COUNTS = ("steps", "demonstrated", "learned", "default", "rejected")

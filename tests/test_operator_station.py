@@ -16,7 +16,7 @@ from apprentice.knowledge.memory import MemoryStore
 from apprentice.knowledge.sqlite import SQLiteStore
 from apprentice.server.app import create_app
 from apprentice.server.users import UserStore
-from apprentice.twin.cell_model import build_cell
+from apprentice.twin.cell.model import build_cell
 
 from builders import sheathing_teacher, two_panel_sheathing
 

@@ -20,8 +20,8 @@ from apprentice.reproduce.studies import _ours, load_inputs
 from apprentice.scene.pose import Pose
 from apprentice.site.model import Obstacle, Site
 from apprentice.twin.base import MotionRequest
-from apprentice.twin.cell_model import build_cell, material_mass
-from apprentice.twin.mujoco_twin import MujocoTwin
+from apprentice.twin.cell.model import build_cell, material_mass
+from apprentice.twin.mujoco.backend import MujocoTwin
 
 pytestmark = pytest.mark.mujoco
 DOWN = math.pi

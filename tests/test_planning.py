@@ -25,14 +25,14 @@ from apprentice.scene.at import DEFAULT_TOLERANCE, at
 from apprentice.scene.pose import Pose
 from apprentice.site.model import Component, Device, Site
 from apprentice.twin.base import MotionRequest
-from apprentice.twin.cell_model import (
+from apprentice.twin.cell.model import (
     box_size,
     build_cell,
     matrix_pose,
     pose_matrix,
     riser_height,
 )
-from apprentice.twin.mujoco_twin import MujocoTwin
+from apprentice.twin.mujoco.backend import MujocoTwin
 
 pytestmark = pytest.mark.mujoco
 PI = math.pi

@@ -13,8 +13,8 @@ pytest.importorskip("ompl")
 
 from apprentice.reproduce import load_inputs
 from apprentice.site.model import Site
-from apprentice.twin.mujoco_twin import MujocoTwin
-from apprentice.twin.snapshot import (
+from apprentice.twin.mujoco.backend import MujocoTwin
+from apprentice.twin.mujoco.snapshot import (
     SnapshotError,
     project,
     read_png,

@@ -1,6 +1,6 @@
 """``apprentice snapshot SITE --out FILE.png``: the site's cell rendered offscreen (MuJoCo).
 
-The renderer (:mod:`apprentice.twin.snapshot`) loads MuJoCo when it is imported, so it
+The renderer (:mod:`apprentice.twin.mujoco.snapshot`) loads MuJoCo when it is imported, so it
 is imported when the command runs, not when the parser is built.
 """
 
@@ -22,7 +22,7 @@ def register(sub: Any) -> None:
 
 def cmd_snapshot(args: argparse.Namespace) -> int:
     from apprentice.site.file import load_site
-    from apprentice.twin.snapshot import render_snapshot
+    from apprentice.twin.mujoco.snapshot import render_snapshot
 
     site = load_site(args.site)
     print(render_snapshot(site, args.out, args.width, args.height, camera=args.camera))

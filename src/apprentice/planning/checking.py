@@ -21,7 +21,7 @@ import mujoco
 import numpy as np
 
 from apprentice.scene.pose import Pose
-from apprentice.twin.cell_model import (
+from apprentice.twin.cell.model import (
     ROBOT_AFFINITY,
     ROBOT_BIT,
     SCENE_BIT,

@@ -24,7 +24,7 @@ import numpy as np
 
 from apprentice.scene.at import DEFAULT_TOLERANCE, Tolerance
 from apprentice.scene.pose import Pose
-from apprentice.twin.cell_model import DeviceModel, pose_matrix
+from apprentice.twin.cell.model import DeviceModel, pose_matrix
 
 #: Solutions closer than this (max joint difference, rad or m) are the same branch.
 SAME_BRANCH = 0.05

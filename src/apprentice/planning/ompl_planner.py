@@ -48,7 +48,7 @@ from apprentice.planning.planner_core import MotionPlan, PlannerConfig
 from apprentice.planning.timing import time_parameterise
 from apprentice.planning.tool_moves import ToolMoves
 from apprentice.scene.pose import Pose
-from apprentice.twin.cell_model import CellModel, DeviceModel
+from apprentice.twin.cell.model import CellModel, DeviceModel
 
 __all__ = [
     "PLANNERS",

@@ -19,7 +19,7 @@ import ompl.util as ou
 
 from apprentice.errors import PlanningError
 from apprentice.planning.checking import CollisionChecker
-from apprentice.twin.cell_model import DeviceModel
+from apprentice.twin.cell.model import DeviceModel
 
 ou.setLogLevel(ou.LOG_WARN)
 

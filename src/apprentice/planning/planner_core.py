@@ -25,7 +25,7 @@ from apprentice.planning.ik import IKSolver
 from apprentice.planning.ompl_search import ompl_path
 from apprentice.planning.timing import densify, time_parameterise, topp
 from apprentice.scene.pose import Pose
-from apprentice.twin.cell_model import (
+from apprentice.twin.cell.model import (
     CellModel,
     DeviceModel,
     matrix_pose,

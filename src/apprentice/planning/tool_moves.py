@@ -16,7 +16,7 @@ from apprentice.errors import PlanningError
 from apprentice.planning.ik import IKSolution
 from apprentice.planning.planner_core import PlannerCore, _slerp_matrix
 from apprentice.scene.pose import Pose
-from apprentice.twin.cell_model import DeviceModel
+from apprentice.twin.cell.model import DeviceModel
 
 
 @dataclass

@@ -132,7 +132,7 @@ class SimulatedCell:
         self.joints = JointModel(site)
         self.q: dict[str, np.ndarray] = {}
         if twin == "mujoco":
-            from apprentice.twin.mujoco_twin import MujocoTwin
+            from apprentice.twin.mujoco.backend import MujocoTwin
 
             self._physics = MujocoTwin(self.registry)
             self._physics.setup(site, rng=random.Random(site.simulation.seed))

@@ -20,7 +20,7 @@ def _kinematic() -> Twin:
 
 
 def _mujoco() -> Twin:
-    from apprentice.twin.mujoco_twin import MujocoTwin  # type: ignore[import-not-found,unused-ignore]
+    from apprentice.twin.mujoco.backend import MujocoTwin  # type: ignore[import-not-found,unused-ignore]
 
     twin: Twin = MujocoTwin()
     return twin

@@ -169,7 +169,7 @@ class Ros2Twin(Twin):
         self._wire = cell_wire(site)
         self._joints = JointModel(site)
         if self.planner == "mujoco":
-            from apprentice.twin.mujoco_twin import MujocoTwin
+            from apprentice.twin.mujoco.backend import MujocoTwin
 
             self._physics = MujocoTwin(self._registry)
             self._physics.setup(site, rng=random.Random(site.simulation.seed))

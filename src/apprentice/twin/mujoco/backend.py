@@ -11,7 +11,7 @@ under position control in MuJoCo:
   through a via point, another planner) or ``PlanningError("no_alternative")``.
 * ``execute`` simulates the trajectory; the servo targets follow the trajectory,
   contacts are recorded at every physics step, and a board is attached to the
-  gripper (kinematically, as a mocap body following the TCP) when the vacuum
+  gripper (a weld constraint from the gripper to the board, :mod:`.grasp`) when the vacuum
   closes with the TCP At its grip pose. An unplanned contact or a TCP that did
   not arrive fails the motion and restores the simulation: the world is
   unchanged. Afterwards the TCPs are re-sensed from the simulation into the
@@ -24,11 +24,11 @@ The twin never draws from the session's random generator except through
 ``WorldScene`` (as the kinematic twin does); planning seeds derive from the
 site's ``simulation.seed`` and the request, so seeded runs are reproducible.
 
-The twin's concerns live in mixins over :class:`~apprentice.twin.mujoco_state.MujocoState`
+The twin's concerns live in mixins over :class:`~apprentice.twin.mujoco.state.MujocoState`
 (the shared world, cell, simulation data and planner): sensing in
-:mod:`~apprentice.twin.mujoco_sensing`, grasp and weld handling in
-:mod:`~apprentice.twin.mujoco_grasp`, the servo loop and trajectory execution in
-:mod:`~apprentice.twin.mujoco_servo`. This module sets the cell up, plans, and
+:mod:`~apprentice.twin.mujoco.sensing`, grasp and weld handling in
+:mod:`~apprentice.twin.mujoco.grasp`, the servo loop and trajectory execution in
+:mod:`~apprentice.twin.mujoco.servo`. This module sets the cell up, plans, and
 gives every primitive its meaning.
 """
 
@@ -55,10 +55,10 @@ from apprentice.primitives.registry import Registry, default_registry
 from apprentice.scene.pose import Pose
 from apprentice.site.model import Device, Site
 from apprentice.twin.base import MotionRequest, Outcome, Plan, Twin
-from apprentice.twin.cell_model import CellModel, DeviceModel, build_cell
-from apprentice.twin.mujoco_grasp import MujocoGrasp
-from apprentice.twin.mujoco_sensing import SENSING, MujocoSensing
-from apprentice.twin.mujoco_servo import DWELL, TOOL_DWELL, ExecutionLog, MujocoServo
+from apprentice.twin.cell.model import CellModel, DeviceModel, build_cell
+from apprentice.twin.mujoco.grasp import MujocoGrasp
+from apprentice.twin.mujoco.sensing import SENSING, MujocoSensing
+from apprentice.twin.mujoco.servo import DWELL, TOOL_DWELL, ExecutionLog, MujocoServo
 from apprentice.twin.world import WorldState
 
 #: Time the world is given to settle after setup (s).
@@ -105,7 +105,7 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
         self._world = WorldState(site, self._registry)
         self._rng = rng if rng is not None else random.Random(site.simulation.seed)
         if self.sensing == "markers":
-            from apprentice.twin.markers import MarkerSensor, marker_cell
+            from apprentice.twin.mujoco.markers import MarkerSensor, marker_cell
 
             self._cell = marker_cell(site)
             self._markers = MarkerSensor(self._cell)

@@ -13,7 +13,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from apprentice.scene.pose import Pose
-from apprentice.twin.frames import pose_quat
+from apprentice.twin.cell.frames import pose_quat
 
 # -- collision classes --------------------------------------------------------
 ROBOT_BIT = 1

@@ -15,7 +15,7 @@ import re
 import numpy as np
 
 from apprentice.site.model import Obstacle, Site
-from apprentice.twin.cell_geometry import (
+from apprentice.twin.cell.geometry import (
     KR120_R2700,
     KR120_TORQUE,
     MACHINE_FORCE,
@@ -26,8 +26,7 @@ from apprentice.twin.cell_geometry import (
     riser_height,
     supports,
 )
-from apprentice.twin.cell_robots import _arm, _joint_names, _machine
-from apprentice.twin.mjcf import (
+from apprentice.twin.cell.mjcf import (
     MATERIAL_AFFINITY,
     MATERIAL_BIT,
     MATERIAL_SHRINK,
@@ -36,6 +35,7 @@ from apprentice.twin.mjcf import (
     _scene_geom,
     _Xml,
 )
+from apprentice.twin.cell.robots import _arm, _joint_names, _machine
 
 
 def cell_xml(site: Site) -> str:

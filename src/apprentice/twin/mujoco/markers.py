@@ -30,7 +30,7 @@ import numpy as np
 
 from apprentice.scene.pose import Pose
 from apprentice.site.model import Site
-from apprentice.twin.cell_model import (
+from apprentice.twin.cell.model import (
     CellModel,
     box_size,
     build_cell,

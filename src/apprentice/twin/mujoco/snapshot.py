@@ -246,7 +246,7 @@ def render_snapshot(
     twin: Any | None = None,
 ) -> Path:
     """Render ``site``'s cell (devices at their start configuration, or ``twin``'s state)."""
-    from apprentice.twin.mujoco_twin import MujocoTwin
+    from apprentice.twin.mujoco.backend import MujocoTwin
 
     if twin is None:
         twin = MujocoTwin()

@@ -13,7 +13,7 @@ import numpy as np
 
 from apprentice.planning.ompl_planner import HeldPart
 from apprentice.twin.base import Outcome
-from apprentice.twin.mujoco_state import MujocoState
+from apprentice.twin.mujoco.state import MujocoState
 
 #: A suction cup holds when its face is within this distance (m) of the board.
 GRASP_GAP = 0.005

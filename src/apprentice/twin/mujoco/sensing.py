@@ -2,7 +2,7 @@
 
 The TCPs are read from their sites (angles kept near the planned pose's), the
 boards from their bodies, or, with ``sensing="markers"``, from the ArUco marker
-camera (:mod:`apprentice.twin.markers`). The sensed poses go into the shared
+camera (:mod:`apprentice.twin.mujoco.markers`). The sensed poses go into the shared
 :class:`~apprentice.twin.world.WorldState`; :meth:`MujocoSensing.sense` applies
 the site's detection noise through :class:`~apprentice.twin.world.WorldScene`.
 Placing boards (a drift fault, a test, the ROS 2 cell's world) lives here too.
@@ -14,8 +14,8 @@ import mujoco
 
 from apprentice.scene.pose import Pose
 from apprentice.twin.base import SceneView
-from apprentice.twin.cell_model import DeviceModel, matrix_pose, pose_quat
-from apprentice.twin.mujoco_state import MujocoState
+from apprentice.twin.cell.model import DeviceModel, matrix_pose, pose_quat
+from apprentice.twin.mujoco.state import MujocoState
 from apprentice.twin.world import WorldScene
 
 #: Pose sensing of the boards: the simulation's truth, or ArUco markers on a camera.
@@ -53,7 +53,7 @@ class MujocoSensing(MujocoState):
         """
         world = self.world
         if self._markers is not None:
-            from apprentice.twin.markers import marker_errors
+            from apprentice.twin.mujoco.markers import marker_errors
 
             readings = self._markers.read(self.data)
             self.marker_report = marker_errors(self.cell, self.data, readings)

@@ -23,7 +23,7 @@ collide and reproducible.
   meshes) are static scene geoms named ``obstacle/<name>``.
 * Every joint is driven by a torque motor limited to :data:`KR120_TORQUE` (the
   machine's slides and head to :data:`MACHINE_FORCE`); the twin closes a
-  computed-torque position loop around it (see ``mujoco_twin``).
+  computed-torque position loop around it (see ``twin.mujoco.servo``).
 
 Collision classes (``contype`` / ``conaffinity`` bits): robot links collide with
 robots, the scene and materials; scene geoms never collide with each other;
@@ -45,12 +45,12 @@ into the work (tool-down = roll 0, pitch pi), so a box hangs from its pose along
 The model is written and compiled by these modules (this one is the entry point:
 :func:`build_cell` and the lookup tables the twin, the planner and the front ends use):
 
-* :mod:`apprentice.twin.frames`: poses <-> MuJoCo rotation matrices and quaternions;
-* :mod:`apprentice.twin.cell_geometry`: board sizes, densities, the arm's geometry
+* :mod:`apprentice.twin.cell.frames`: poses <-> MuJoCo rotation matrices and quaternions;
+* :mod:`apprentice.twin.cell.geometry`: board sizes, densities, the arm's geometry
   and limits, tool lengths, machine travel, supports and risers;
-* :mod:`apprentice.twin.mjcf`: the XML writer and the collision classes;
-* :mod:`apprentice.twin.cell_robots`: arms, machines and end-effectors in MJCF;
-* :mod:`apprentice.twin.cell_scene`: the whole cell's MJCF (:func:`cell_xml`).
+* :mod:`apprentice.twin.cell.mjcf`: the XML writer and the collision classes;
+* :mod:`apprentice.twin.cell.robots`: arms, machines and end-effectors in MJCF;
+* :mod:`apprentice.twin.cell.scene`: the whole cell's MJCF (:func:`cell_xml`).
 """
 
 from __future__ import annotations
@@ -63,7 +63,8 @@ import numpy as np
 
 from apprentice.scene.pose import Pose
 from apprentice.site.model import Device, Site
-from apprentice.twin.cell_geometry import (
+from apprentice.twin.cell.frames import matrix_pose, pose_matrix, pose_quat, rotation_error
+from apprentice.twin.cell.geometry import (
     KR120_ACCEL,
     KR120_R2700,
     KR120_TORQUE,
@@ -79,10 +80,9 @@ from apprentice.twin.cell_geometry import (
     riser_height,
     tcp_offset,
 )
-from apprentice.twin.cell_robots import _joint_names
-from apprentice.twin.cell_scene import GRAVITY, cell_xml
-from apprentice.twin.frames import matrix_pose, pose_matrix, pose_quat, rotation_error
-from apprentice.twin.mjcf import ROBOT_AFFINITY, ROBOT_BIT, SCENE_BIT
+from apprentice.twin.cell.mjcf import ROBOT_AFFINITY, ROBOT_BIT, SCENE_BIT
+from apprentice.twin.cell.robots import _joint_names
+from apprentice.twin.cell.scene import GRAVITY, cell_xml
 
 __all__ = [
     # re-exported for the twin, the planner, the markers and the ROS 2 cell

@@ -2,9 +2,9 @@
 
 :class:`MujocoState` declares the state ``MujocoTwin.setup`` builds and the
 accessors that refuse until it has run. The twin's concerns are mixins on top of
-it: sensing (:mod:`apprentice.twin.mujoco_sensing`), grasp and weld handling
-(:mod:`apprentice.twin.mujoco_grasp`) and motion execution under the servo loop
-(:mod:`apprentice.twin.mujoco_servo`); :class:`~apprentice.twin.mujoco_twin.MujocoTwin`
+it: sensing (:mod:`apprentice.twin.mujoco.sensing`), grasp and weld handling
+(:mod:`apprentice.twin.mujoco.grasp`) and motion execution under the servo loop
+(:mod:`apprentice.twin.mujoco.servo`); :class:`~apprentice.twin.mujoco.backend.MujocoTwin`
 combines them with setup, planning and the primitives' semantics.
 """
 
@@ -17,7 +17,7 @@ import mujoco
 import numpy as np
 
 from apprentice.planning.ompl_planner import HeldPart, MotionPlanner
-from apprentice.twin.cell_model import CellModel
+from apprentice.twin.cell.model import CellModel
 from apprentice.twin.world import WorldState
 
 

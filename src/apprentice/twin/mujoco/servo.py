@@ -19,8 +19,8 @@ import mujoco
 import numpy as np
 
 from apprentice.twin.base import Outcome, Plan
-from apprentice.twin.cell_model import GRAVITY, SERVO_BANDWIDTH, DeviceModel
-from apprentice.twin.mujoco_state import MujocoState
+from apprentice.twin.cell.model import GRAVITY, SERVO_BANDWIDTH, DeviceModel
+from apprentice.twin.mujoco.state import MujocoState
 
 #: How long a motionless primitive (vacuum on/off, a nail shot, a screw) takes (s).
 DWELL = {"Grasp": 0.3, "Release": 0.3}
