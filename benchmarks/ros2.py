@@ -156,7 +156,7 @@ def main() -> int:
     args = parser.parse_args()
     require_rclpy()
     from apprentice.ros2.config import cell_wire
-    from apprentice.twin.ros2_twin import Ros2Twin
+    from apprentice.ros2.twin import Ros2Twin
 
     site = load_site(SHEATHING)
     cell = subprocess.Popen(

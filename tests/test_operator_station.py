@@ -9,6 +9,7 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
+from apprentice.cell.model import build_cell
 from apprentice.jobs.run import run_site
 from apprentice.knowledge.base import KnowledgeStore, Provenance
 from apprentice.knowledge.kb import open_kb
@@ -16,7 +17,6 @@ from apprentice.knowledge.memory import MemoryStore
 from apprentice.knowledge.sqlite import SQLiteStore
 from apprentice.server.app import create_app
 from apprentice.server.users import UserStore
-from apprentice.twin.cell.model import build_cell
 
 from builders import sheathing_teacher, two_panel_sheathing
 

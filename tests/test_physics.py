@@ -13,6 +13,7 @@ import pytest
 pytest.importorskip("mujoco")
 pytest.importorskip("ompl")
 
+from apprentice.cell.model import build_cell, material_mass
 from apprentice.errors import ExecutionFault, PlanningError
 from apprentice.jobs.run import run_site
 from apprentice.knowledge import open_kb
@@ -20,7 +21,6 @@ from apprentice.reproduce.studies import _ours, load_inputs
 from apprentice.scene.pose import Pose
 from apprentice.site.model import Obstacle, Site
 from apprentice.twin.base import MotionRequest
-from apprentice.twin.cell.model import build_cell, material_mass
 from apprentice.twin.mujoco.backend import MujocoTwin
 
 pytestmark = pytest.mark.mujoco

@@ -11,6 +11,13 @@ import pytest
 pytest.importorskip("mujoco")
 pytest.importorskip("ompl")
 
+from apprentice.cell.model import (
+    box_size,
+    build_cell,
+    matrix_pose,
+    pose_matrix,
+    riser_height,
+)
 from apprentice.errors import PlanningError
 from apprentice.planning.ik import IKSolver, arm_seeds
 from apprentice.planning.ompl_planner import (
@@ -25,13 +32,6 @@ from apprentice.scene.at import DEFAULT_TOLERANCE, at
 from apprentice.scene.pose import Pose
 from apprentice.site.model import Component, Device, Site
 from apprentice.twin.base import MotionRequest
-from apprentice.twin.cell.model import (
-    box_size,
-    build_cell,
-    matrix_pose,
-    pose_matrix,
-    riser_height,
-)
 from apprentice.twin.mujoco.backend import MujocoTwin
 
 pytestmark = pytest.mark.mujoco

@@ -216,7 +216,7 @@ def test_a_controller_that_never_reaches_its_goal_is_a_recovered_failed_step(
     cell_factory: Any,
 ) -> None:
     _needs_rclpy()
-    from apprentice.twin.ros2_twin import Ros2Twin
+    from apprentice.ros2.twin import Ros2Twin
 
     data = _sheathing_with(goal_time=0.3)
     # the first Reach of the handling arm: its controller holds position (the cell honours
@@ -247,7 +247,7 @@ def test_a_pose_topic_that_goes_silent_is_a_clear_error_and_nothing_is_recorded(
     cell_factory: Any,
 ) -> None:
     _needs_rclpy()
-    from apprentice.twin.ros2_twin import Ros2Twin
+    from apprentice.ros2.twin import Ros2Twin
 
     site = load_site(SHEATHING)
     cell = cell_factory(site)
@@ -286,7 +286,7 @@ def test_a_trajectory_topic_nobody_subscribes_to_fails_setup_and_names_it(
     """The cell is heard (joint states, poses) but its controller listens elsewhere: a
     trajectory sent now would be dropped, so setup refuses before any step."""
     _needs_rclpy()
-    from apprentice.twin.ros2_twin import Ros2Twin
+    from apprentice.ros2.twin import Ros2Twin
 
     cell_factory(load_site(SHEATHING))
     elsewhere = site_from_mapping(
@@ -312,8 +312,8 @@ def test_stop_holds_the_arm_mid_motion_and_nothing_moves_until_resume(
     _needs_rclpy()
     import random
 
+    from apprentice.ros2.twin import Ros2Twin
     from apprentice.sequencing.session import Session
-    from apprentice.twin.ros2_twin import Ros2Twin
 
     site = load_site(SHEATHING)
     cell = cell_factory(site, speed=0.25)  # a 2.4 s reach lasts about 10 s
@@ -381,7 +381,7 @@ def test_a_cell_silent_altogether_is_waited_for_but_a_silent_camera_is_not(
     arrives (a stalled process or network, every message queued), the wait goes on; a
     pose topic silent while the joint states keep coming is an error naming it."""
     _needs_rclpy()
-    from apprentice.twin.ros2_twin import HEARD_WHILE_SILENT, Ros2Twin
+    from apprentice.ros2.twin import HEARD_WHILE_SILENT, Ros2Twin
 
     site = load_site(SHEATHING)
     cell = cell_factory(site)
@@ -484,7 +484,7 @@ def test_physics_cell_and_collision_checked_plans_over_ros2() -> None:
     with the twin, its physics shares one GIL with two executors and a carried sheet's 14 s
     of simulation took 8 s of wall time (CI saw a carry miss its goal time)."""
     _needs_rclpy()
-    from apprentice.twin.ros2_twin import Ros2Twin
+    from apprentice.ros2.twin import Ros2Twin
 
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     cell = subprocess.Popen(
@@ -520,7 +520,7 @@ def test_physics_cell_and_collision_checked_plans_over_ros2() -> None:
 @pytest.mark.ros2
 def test_a_controller_leaving_its_path_is_stopped_and_the_step_fails(cell_factory: Any) -> None:
     _needs_rclpy()
-    from apprentice.twin.ros2_twin import Ros2Twin
+    from apprentice.ros2.twin import Ros2Twin
 
     site = load_site(SHEATHING)
     cell = cell_factory(site, speed=5.0)

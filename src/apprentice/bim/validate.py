@@ -57,7 +57,7 @@ def validate_file(path: str | Path) -> Validation:
 
     A site file that cannot be read, or whose poses are out of reach, raises
     InputError as any bad input does."""
-    from apprentice.inputs.checks import check_sites_runnable
+    from apprentice.site.reach import check_sites_runnable
 
     path = Path(path)
     found = Validation({"file": str(path), "valid": False})

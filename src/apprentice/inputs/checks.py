@@ -8,29 +8,11 @@ leaves every file as it was.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from apprentice.errors import InputError
 
-if TYPE_CHECKING:
-    from apprentice.site.model import Site
-
-__all__ = ["check_kb_path", "check_output_path", "check_sites_runnable"]
-
-
-def check_sites_runnable(sites: Iterable[Site]) -> None:
-    """Every pose of every site within the reach of the device that must go there.
-
-    Reach is a property of running a job on its cell, not of a well-formed file (an
-    IFC round trip of any pose is fine), so the commands that run jobs (simulate,
-    replay, serve, resume) and ``bim validate`` check it, before any KB is opened.
-    """
-    from apprentice.site.reach import check_reach
-
-    for site in sites:
-        check_reach(site)
+__all__ = ["check_kb_path", "check_output_path"]
 
 
 def _parent(path: Path) -> Path:

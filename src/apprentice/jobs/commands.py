@@ -18,7 +18,7 @@ from typing import Any
 import yaml
 
 from apprentice.errors import InputError
-from apprentice.inputs.checks import check_kb_path, check_output_path, check_sites_runnable
+from apprentice.inputs.checks import check_kb_path, check_output_path
 from apprentice.jobs.options import JobOptions
 from apprentice.jobs.rollback import restore_on_refusal
 from apprentice.jobs.run import JobResult
@@ -26,6 +26,7 @@ from apprentice.sequencing.log import read_log
 from apprentice.sequencing.teacher import Teacher, load_teacher
 from apprentice.site.file import load_site
 from apprentice.site.model import Site
+from apprentice.site.reach import check_sites_runnable
 
 __all__ = ["replay", "resume", "simulate"]
 

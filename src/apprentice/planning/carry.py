@@ -14,9 +14,9 @@ from collections.abc import Iterator, Sequence
 
 import numpy as np
 
+from apprentice.cell.model import DeviceModel, matrix_pose, pose_matrix, rotation_error
 from apprentice.planning.planner_core import PlannerCore, _slerp_matrix
 from apprentice.scene.pose import Pose
-from apprentice.twin.cell.model import DeviceModel, matrix_pose, pose_matrix, rotation_error
 
 #: How far (m) a carry route may first slide the board away from the robot's base.
 SLIDE_OUT = 0.4

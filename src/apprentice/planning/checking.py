@@ -20,14 +20,14 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from apprentice.scene.pose import Pose
-from apprentice.twin.cell.model import (
+from apprentice.cell.model import (
     ROBOT_AFFINITY,
     ROBOT_BIT,
     SCENE_BIT,
     CellModel,
     DeviceModel,
 )
+from apprentice.scene.pose import Pose
 
 
 @dataclass(frozen=True, slots=True)

@@ -22,9 +22,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from apprentice.cell.model import DeviceModel, pose_matrix
 from apprentice.scene.at import DEFAULT_TOLERANCE, Tolerance
 from apprentice.scene.pose import Pose
-from apprentice.twin.cell.model import DeviceModel, pose_matrix
 
 #: Solutions closer than this (max joint difference, rad or m) are the same branch.
 SAME_BRANCH = 0.05

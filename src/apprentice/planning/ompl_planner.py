@@ -38,6 +38,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from apprentice.cell.model import CellModel, DeviceModel
 from apprentice.errors import PlanningError
 from apprentice.planning.alternatives import Alternatives, max_deviation
 from apprentice.planning.carry import CarryMoves
@@ -48,7 +49,6 @@ from apprentice.planning.planner_core import MotionPlan, PlannerConfig
 from apprentice.planning.timing import time_parameterise
 from apprentice.planning.tool_moves import ToolMoves
 from apprentice.scene.pose import Pose
-from apprentice.twin.cell.model import CellModel, DeviceModel
 
 __all__ = [
     "PLANNERS",

@@ -17,9 +17,9 @@ import ompl.base as ob
 import ompl.geometric as og
 import ompl.util as ou
 
+from apprentice.cell.model import DeviceModel
 from apprentice.errors import PlanningError
 from apprentice.planning.checking import CollisionChecker
-from apprentice.twin.cell.model import DeviceModel
 
 ou.setLogLevel(ou.LOG_WARN)
 

@@ -19,19 +19,19 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from apprentice.errors import PlanningError
-from apprentice.planning.checking import CollisionChecker
-from apprentice.planning.ik import IKSolver
-from apprentice.planning.ompl_search import ompl_path
-from apprentice.planning.timing import densify, time_parameterise, topp
-from apprentice.scene.pose import Pose
-from apprentice.twin.cell.model import (
+from apprentice.cell.model import (
     CellModel,
     DeviceModel,
     matrix_pose,
     pose_matrix,
     rotation_error,
 )
+from apprentice.errors import PlanningError
+from apprentice.planning.checking import CollisionChecker
+from apprentice.planning.ik import IKSolver
+from apprentice.planning.ompl_search import ompl_path
+from apprentice.planning.timing import densify, time_parameterise, topp
+from apprentice.scene.pose import Pose
 
 
 @dataclass(frozen=True, slots=True)

@@ -12,11 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from apprentice.cell.model import DeviceModel
 from apprentice.errors import PlanningError
 from apprentice.planning.ik import IKSolution
 from apprentice.planning.planner_core import PlannerCore, _slerp_matrix
 from apprentice.scene.pose import Pose
-from apprentice.twin.cell.model import DeviceModel
 
 
 @dataclass

@@ -1,7 +1,7 @@
 """ROS 2 edge: reach a real cell (``--twin ros2``) and be one (``apprentice ros2 cell``).
 
 Nothing in the core imports this package; rclpy is imported only by the modules
-that talk ROS 2 (``node``, ``cell``, ``apprentice.twin.ros2_twin``), through
+that talk ROS 2 (``node``, ``cell``, ``apprentice.ros2.twin``), through
 :func:`require_rclpy`, which names the ``[ros]`` extra when rclpy is missing.
 """
 

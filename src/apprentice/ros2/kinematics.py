@@ -13,11 +13,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from apprentice.cell.model import CellModel, build_cell, matrix_pose
 from apprentice.errors import PlanningError
 from apprentice.planning.ik import IKSolver
 from apprentice.scene.pose import Pose
 from apprentice.site.model import Site
-from apprentice.twin.cell.model import CellModel, build_cell, matrix_pose
 
 #: Cartesian spacing of IK points along a tool path (m): a controller interpolates in
 #: joint space between points, so the TCP stays near the planned straight segments.

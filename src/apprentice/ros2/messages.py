@@ -16,9 +16,9 @@ from std_msgs.msg import ColorRGBA
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
+from apprentice.cell.model import matrix_pose, pose_quat
 from apprentice.ros2.config import WORLD_FRAME
 from apprentice.scene.pose import Pose
-from apprentice.twin.cell.model import matrix_pose, pose_quat
 
 
 def pose_msg(pose: Pose) -> PoseMsg:
@@ -158,7 +158,7 @@ def scene_markers(
     materials (placed ones green: as built), operation instances (red pending, green done,
     yellow current), each device's TCP and the planned tool path.
 
-    ``cell`` is the :class:`~apprentice.twin.cell.model.CellModel` (box sizes), ``world`` a
+    ``cell`` is the :class:`~apprentice.cell.model.CellModel` (box sizes), ``world`` a
     :class:`~apprentice.twin.world.WorldState` holding the sensed poses.
     """
     from apprentice.scene.at import at

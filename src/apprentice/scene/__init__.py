@@ -1,1 +1,1 @@
-"""Scene state: poses, the At relation, and the state arrays of the three layers."""
+"""Scene state: poses, the At relation and the Scene Distance Arrays (SDA = GSA - CSA)."""

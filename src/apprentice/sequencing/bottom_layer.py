@@ -10,9 +10,9 @@ from __future__ import annotations
 
 from typing import Any
 
+import apprentice.sequencing.arrays as arrays
 from apprentice.errors import InvalidChoiceError
 from apprentice.primitives.base import Method
-from apprentice.scene import arrays
 from apprentice.scene.at import at
 from apprentice.sequencing.session_state import SessionState, _Bottom
 from apprentice.twin.base import Outcome, SceneView

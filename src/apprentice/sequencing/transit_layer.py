@@ -7,8 +7,8 @@ Default transitions 1 (the operation is done: back up), 2 (one method is left) a
 
 from __future__ import annotations
 
+import apprentice.sequencing.arrays as arrays
 from apprentice.primitives.base import HIGH_LEVEL_OPERATIONS, Method
-from apprentice.scene import arrays
 from apprentice.scene.sda import TransitSDA
 from apprentice.sequencing.bottom_layer import BottomLayer
 from apprentice.twin.base import SceneView

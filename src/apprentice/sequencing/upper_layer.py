@@ -8,8 +8,8 @@ high-level operation still to do.
 
 from __future__ import annotations
 
+import apprentice.sequencing.arrays as arrays
 from apprentice.primitives.base import HIGH_LEVEL_OPERATIONS
-from apprentice.scene import arrays
 from apprentice.scene.sda import CellSDA
 from apprentice.sequencing.events import WorkpieceFinished, WorkpieceStarted
 from apprentice.sequencing.session_state import SessionState, _Upper

@@ -2,7 +2,7 @@
 
 The page renders the very model the MuJoCo twin simulates: every body, geom and
 joint of the compiled ``MjModel`` is serialised generically (nothing here knows
-what an arm looks like), so a change to ``twin/cell/`` (robots.py, scene.py) shows up in the
+what an arm looks like), so a change to ``cell/`` (robots.py, scene.py) shows up in the
 browser without touching the page.
 
 Joint angles come from the session's twin: a MuJoCo twin reports its
@@ -52,7 +52,7 @@ class CellView:
     """The compiled cell of one site and a joint-angle tracker for its devices."""
 
     def __init__(self, site: Site) -> None:
-        from apprentice.twin.cell.model import build_cell
+        from apprentice.cell.model import build_cell
 
         self.site = site
         self.cell = build_cell(site)

@@ -51,10 +51,11 @@ def serve(
         return _error(
             f"the operator app needs the server extra: pip install 'apprentice[server]' ({exc})"
         )
-    from apprentice.inputs.checks import check_kb_path, check_sites_runnable
+    from apprentice.inputs.checks import check_kb_path
     from apprentice.knowledge.kb import open_kb
     from apprentice.server.users import UserStore
     from apprentice.site.file import load_site
+    from apprentice.site.reach import check_sites_runnable
 
     try:
         if options.kb is None:

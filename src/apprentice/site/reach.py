@@ -20,7 +20,7 @@ Distances use :func:`math.hypot`, so a pose of ``1e308`` is refused, not overflo
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 from apprentice.errors import InputError
 from apprentice.primitives import HIGH_LEVEL_OPERATIONS, Registry, default_registry
@@ -157,3 +157,14 @@ def _check_on_material(site: Site, source: str, device: Device, component: Compo
         component=component.name,
         field=where,
     )
+
+
+def check_sites_runnable(sites: Iterable[Site]) -> None:
+    """Every pose of every site within the reach of the device that must go there.
+
+    Reach is a property of running a job on its cell, not of a well-formed file (an
+    IFC round trip of any pose is fine), so the commands that run jobs (simulate,
+    replay, serve, resume) and ``bim validate`` check it, before any KB is opened.
+    """
+    for site in sites:
+        check_reach(site)

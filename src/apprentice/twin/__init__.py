@@ -27,7 +27,7 @@ def _mujoco() -> Twin:
 
 
 def _ros2() -> Twin:
-    from apprentice.twin.ros2_twin import Ros2Twin  # type: ignore[import-not-found,unused-ignore]
+    from apprentice.ros2.twin import Ros2Twin  # type: ignore[import-not-found,unused-ignore]
 
     twin: Twin = Ros2Twin()
     return twin

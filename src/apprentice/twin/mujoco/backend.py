@@ -43,6 +43,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from apprentice.cell.model import CellModel, DeviceModel, build_cell
 from apprentice.errors import PlanningError
 from apprentice.planning.ompl_planner import (
     HeldPart,
@@ -55,7 +56,6 @@ from apprentice.primitives.registry import Registry, default_registry
 from apprentice.scene.pose import Pose
 from apprentice.site.model import Device, Site
 from apprentice.twin.base import MotionRequest, Outcome, Plan, Twin
-from apprentice.twin.cell.model import CellModel, DeviceModel, build_cell
 from apprentice.twin.mujoco.grasp import MujocoGrasp
 from apprentice.twin.mujoco.sensing import SENSING, MujocoSensing
 from apprentice.twin.mujoco.servo import DWELL, TOOL_DWELL, ExecutionLog, MujocoServo

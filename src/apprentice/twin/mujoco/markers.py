@@ -28,9 +28,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco
 import numpy as np
 
-from apprentice.scene.pose import Pose
-from apprentice.site.model import Site
-from apprentice.twin.cell.model import (
+from apprentice.cell.model import (
     CellModel,
     box_size,
     build_cell,
@@ -39,6 +37,8 @@ from apprentice.twin.cell.model import (
     pose_matrix,
     rotation_error,
 )
+from apprentice.scene.pose import Pose
+from apprentice.site.model import Site
 
 #: Side (m) of the printed marker (black square incl. its one-bit border).
 MARKER_SIZE = 0.08

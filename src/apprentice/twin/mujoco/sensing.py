@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import mujoco
 
+from apprentice.cell.model import DeviceModel, matrix_pose, pose_quat
 from apprentice.scene.pose import Pose
 from apprentice.twin.base import SceneView
-from apprentice.twin.cell.model import DeviceModel, matrix_pose, pose_quat
 from apprentice.twin.mujoco.state import MujocoState
 from apprentice.twin.world import WorldScene
 

@@ -18,8 +18,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from apprentice.cell.model import GRAVITY, SERVO_BANDWIDTH, DeviceModel
 from apprentice.twin.base import Outcome, Plan
-from apprentice.twin.cell.model import GRAVITY, SERVO_BANDWIDTH, DeviceModel
 from apprentice.twin.mujoco.state import MujocoState
 
 #: How long a motionless primitive (vacuum on/off, a nail shot, a screw) takes (s).

@@ -16,8 +16,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from apprentice.cell.model import CellModel
 from apprentice.planning.ompl_planner import HeldPart, MotionPlanner
-from apprentice.twin.cell.model import CellModel
 from apprentice.twin.world import WorldState
 
 

@@ -14,8 +14,7 @@ import re
 
 import numpy as np
 
-from apprentice.site.model import Obstacle, Site
-from apprentice.twin.cell.geometry import (
+from apprentice.cell.geometry import (
     KR120_R2700,
     KR120_TORQUE,
     MACHINE_FORCE,
@@ -26,7 +25,7 @@ from apprentice.twin.cell.geometry import (
     riser_height,
     supports,
 )
-from apprentice.twin.cell.mjcf import (
+from apprentice.cell.mjcf import (
     MATERIAL_AFFINITY,
     MATERIAL_BIT,
     MATERIAL_SHRINK,
@@ -35,7 +34,8 @@ from apprentice.twin.cell.mjcf import (
     _scene_geom,
     _Xml,
 )
-from apprentice.twin.cell.robots import _arm, _joint_names, _machine
+from apprentice.cell.robots import _arm, _joint_names, _machine
+from apprentice.site.model import Obstacle, Site
 
 
 def cell_xml(site: Site) -> str:

@@ -45,12 +45,12 @@ into the work (tool-down = roll 0, pitch pi), so a box hangs from its pose along
 The model is written and compiled by these modules (this one is the entry point:
 :func:`build_cell` and the lookup tables the twin, the planner and the front ends use):
 
-* :mod:`apprentice.twin.cell.frames`: poses <-> MuJoCo rotation matrices and quaternions;
-* :mod:`apprentice.twin.cell.geometry`: board sizes, densities, the arm's geometry
+* :mod:`apprentice.cell.frames`: poses <-> MuJoCo rotation matrices and quaternions;
+* :mod:`apprentice.cell.geometry`: board sizes, densities, the arm's geometry
   and limits, tool lengths, machine travel, supports and risers;
-* :mod:`apprentice.twin.cell.mjcf`: the XML writer and the collision classes;
-* :mod:`apprentice.twin.cell.robots`: arms, machines and end-effectors in MJCF;
-* :mod:`apprentice.twin.cell.scene`: the whole cell's MJCF (:func:`cell_xml`).
+* :mod:`apprentice.cell.mjcf`: the XML writer and the collision classes;
+* :mod:`apprentice.cell.robots`: arms, machines and end-effectors in MJCF;
+* :mod:`apprentice.cell.scene`: the whole cell's MJCF (:func:`cell_xml`).
 """
 
 from __future__ import annotations
@@ -61,10 +61,8 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from apprentice.scene.pose import Pose
-from apprentice.site.model import Device, Site
-from apprentice.twin.cell.frames import matrix_pose, pose_matrix, pose_quat, rotation_error
-from apprentice.twin.cell.geometry import (
+from apprentice.cell.frames import matrix_pose, pose_matrix, pose_quat, rotation_error
+from apprentice.cell.geometry import (
     KR120_ACCEL,
     KR120_R2700,
     KR120_TORQUE,
@@ -80,9 +78,11 @@ from apprentice.twin.cell.geometry import (
     riser_height,
     tcp_offset,
 )
-from apprentice.twin.cell.mjcf import ROBOT_AFFINITY, ROBOT_BIT, SCENE_BIT
-from apprentice.twin.cell.robots import _joint_names
-from apprentice.twin.cell.scene import GRAVITY, cell_xml
+from apprentice.cell.mjcf import ROBOT_AFFINITY, ROBOT_BIT, SCENE_BIT
+from apprentice.cell.robots import _joint_names
+from apprentice.cell.scene import GRAVITY, cell_xml
+from apprentice.scene.pose import Pose
+from apprentice.site.model import Device, Site
 
 __all__ = [
     # re-exported for the twin, the planner, the markers and the ROS 2 cell

@@ -1,9 +1,9 @@
 """The devices in MJCF: the 6-axis arm, the CNC portal and their end-effectors.
 
-* :func:`_arm`: a KR 120 R2700-like arm (:class:`~apprentice.twin.cell.geometry.ArmGeometry`)
+* :func:`_arm`: a KR 120 R2700-like arm (:class:`~apprentice.cell.geometry.ArmGeometry`)
   on its base, raised by its riser, with a static foot.
 * :func:`_machine`: a CNC portal whose column, canopy and rails are sized from
-  :func:`~apprentice.twin.cell.geometry.machine_travel`, with x, y, z slides and
+  :func:`~apprentice.cell.geometry.machine_travel`, with x, y, z slides and
   a C-B-A rotary head.
 * :func:`_end_effector` / :func:`_tool_with_tcp`: vacuum gripper (suction cups),
   nail gun, screwdriver, spindle or combined head on the flange, and the TCP site.
@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import math
 
+from apprentice.cell.geometry import ArmGeometry, machine_travel, tcp_offset
+from apprentice.cell.mjcf import _link, _quat_attr, _scene_geom, _tool_geom, _Xml
 from apprentice.scene.pose import Pose
 from apprentice.site.model import Device, Site
-from apprentice.twin.cell.geometry import ArmGeometry, machine_travel, tcp_offset
-from apprentice.twin.cell.mjcf import _link, _quat_attr, _scene_geom, _tool_geom, _Xml
 
 
 def _end_effector(x: _Xml, device: Device, tool: str) -> None:

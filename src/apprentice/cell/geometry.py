@@ -22,9 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from apprentice.cell.frames import pose_matrix
 from apprentice.scene.pose import Pose
 from apprentice.site.model import LENGTH_UNITS, Component, Device, Site
-from apprentice.twin.cell.frames import pose_matrix
 
 #: Densities (kg/m^3) by words of a material's type or name, first match wins:
 #: OSB ~ 620 (APA, 11 mm sheathing ~ 6.8 kg/m^2), gypsum board ~ 680 (12.5 mm at

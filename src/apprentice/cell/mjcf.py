@@ -12,8 +12,8 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from apprentice.cell.frames import pose_quat
 from apprentice.scene.pose import Pose
-from apprentice.twin.cell.frames import pose_quat
 
 # -- collision classes --------------------------------------------------------
 ROBOT_BIT = 1
