@@ -127,6 +127,22 @@ def _room(module: str) -> str:
     return parts[1] if len(parts) > 1 else ""
 
 
+#: ``make_twin`` names every twin backend and imports it on first use (dm_control's
+#: backends by argument): the one import that runs against the rooms' order.
+BACKEND_REGISTRY = "apprentice.twin"
+
+
+def test_the_rooms_import_one_way() -> None:
+    rooms: dict[str, set[str]] = {}
+    for module, targets in import_graph().items():
+        if module == BACKEND_REGISTRY or not _room(module):
+            continue
+        rooms.setdefault(_room(module), set()).update(
+            _room(t) for t in targets if _room(t) and _room(t) != _room(module)
+        )
+    assert circles(rooms) == []
+
+
 @pytest.mark.parametrize("room", CORE)
 def test_the_core_imports_no_edge(room: str) -> None:
     graph = import_graph()
