@@ -1,3 +1,0 @@
-"""Compatibility alias: the job model lives in :mod:`apprentice.site.model`."""
-
-from apprentice.site.model import *  # noqa: F403
