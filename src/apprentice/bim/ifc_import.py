@@ -62,7 +62,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -71,6 +70,16 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from apprentice.bim.ifc_file import SUPPORTED_SCHEMAS, entity_label, open_ifc
+from apprentice.bim.ifc_geometry import (
+    body_items,
+    element_item_matrices,
+    length_unit_name,
+    matrix_to_pose,
+    orthonormal,
+    placement_matrix,
+    unit_scale,
+)
 from apprentice.errors import InputError
 from apprentice.primitives import HIGH_LEVEL_OPERATIONS, Registry, default_registry
 from apprentice.scene.at import DEFAULT_TOLERANCE, Tolerance
@@ -78,7 +87,6 @@ from apprentice.scene.pose import Pose
 from apprentice.site.model import (
     FAMILIES,
     LAYERS,
-    LENGTH_UNITS,
     Component,
     Device,
     Fault,
@@ -97,7 +105,9 @@ __all__ = [
     "entity_label",
     "load_ifc_site",
     "open_ifc",
+    "orthonormal",
     "site_from_ifc",
+    "unit_scale",
 ]
 
 PSET_TABLE9 = "RBT_Table9"
@@ -109,7 +119,6 @@ STRUCTURE_CLASSES: tuple[str, ...] = (
     "IfcBuiltElement",
     "IfcFurnishingElement",
 )
-SUPPORTED_SCHEMAS: tuple[str, ...] = ("IFC4", "IFC4X3")
 ROBOT_CELL_PROXY = "robot cell"
 
 #: IfcMechanicalFastener PredefinedType -> connection method
@@ -124,252 +133,6 @@ VOIDING_METHODS: dict[str, str] = {
     "EDGE": "cutting",
 }
 SURFACE_METHOD = "painting"
-
-
-# --------------------------------------------------------------------------- basics
-def entity_label(entity: Any) -> str:
-    """``#id (GlobalId)``, the way errors name an IFC entity."""
-    guid = entity[0] if entity.is_a("IfcRoot") else None
-    return f"#{entity.id()} ({guid})" if guid else f"#{entity.id()}"
-
-
-def schema_family(identifier: str) -> str | None:
-    """``IFC4`` / ``IFC4X3`` for the schema identifiers apprentice reads, else None."""
-    upper = identifier.upper()
-    if upper.startswith("IFC4X3"):
-        return "IFC4X3"
-    if upper == "IFC4" or upper.startswith("IFC4_"):
-        return "IFC4"
-    return None
-
-
-def _header_schema(path: Path) -> str | None:
-    """The FILE_SCHEMA of a STEP file, read from its header (without parsing the data)."""
-    try:
-        with path.open("rb") as handle:
-            head = handle.read(65536).decode("latin-1")
-    except OSError:
-        return None
-    marker = head.upper().find("FILE_SCHEMA")
-    if marker < 0:
-        return None
-    start = head.find("'", marker)
-    end = head.find("'", start + 1)
-    if start < 0 or end < 0:
-        return None
-    return head[start + 1 : end]
-
-
-#: Schemas read by migrating them in memory to IFC4 (IfcOpenShell's schema migrator).
-MIGRATED_SCHEMAS: tuple[str, ...] = ("IFC2X3",)
-
-
-def migrate_to_ifc4(model: Any) -> Any:
-    """An IFC4 copy of an IFC2X3 model, made in memory by IfcOpenShell's migrator.
-
-    The migrator reports every attribute it cannot carry over on stdout (one line
-    each, thousands on a Revit export); those lines are swallowed here: what matters
-    to apprentice (placements, shapes, types, materials, relations) migrates.
-    """
-    import contextlib
-    import io
-
-    import ifcopenshell
-    import ifcopenshell.util.schema
-
-    new = ifcopenshell.file(schema="IFC4")
-    migrator = ifcopenshell.util.schema.Migrator()
-    with contextlib.redirect_stdout(io.StringIO()):
-        for element in model:
-            migrator.migrate(element, new)
-    return new
-
-
-def open_ifc(path: str | Path, notes: list[str] | None = None) -> Any:
-    """Open an IFC file: IFC4 / IFC4X3 as they are, IFC2X3 migrated to IFC4 in memory.
-
-    A migration is said in one line appended to ``notes``; any other schema is
-    refused with an InputError.
-    """
-    import ifcopenshell
-
-    path = Path(path)
-    source = str(path)
-    if not path.is_file():
-        raise InputError("no such file", file=source)
-    declared = _header_schema(path)
-    readable = (*SUPPORTED_SCHEMAS, *MIGRATED_SCHEMAS)
-    if declared is not None and _family_or_old(declared) is None:
-        raise InputError(
-            f"unsupported IFC schema {declared!r}",
-            file=source,
-            field="FILE_SCHEMA",
-            valid=readable,
-        )
-    from apprentice.bim.ifc_integrity import check_ifc_file
-
-    check_ifc_file(path)  # truncated / damaged STEP text: exit 2 naming the line
-    try:
-        model = ifcopenshell.open(source)
-    except Exception as exc:  # IfcOpenShell raises plain exceptions for parse errors
-        raise InputError(f"cannot read IFC: {exc}", file=source) from None
-    family = _family_or_old(model.schema_identifier)
-    if family is None:
-        raise InputError(
-            f"unsupported IFC schema {model.schema_identifier!r}",
-            file=source,
-            field="FILE_SCHEMA",
-            valid=readable,
-        )
-    if family in MIGRATED_SCHEMAS:
-        try:
-            model = migrate_to_ifc4(model)
-        except Exception as exc:  # the migrator raises plain exceptions too
-            raise InputError(f"cannot migrate {family} to IFC4: {exc}", file=source) from None
-        if notes is not None:
-            notes.append(f"{source}: {family} file, migrated to IFC4 in memory")
-    return model
-
-
-def _family_or_old(identifier: str) -> str | None:
-    family = schema_family(identifier)
-    if family is None and identifier.upper() in MIGRATED_SCHEMAS:
-        return identifier.upper()
-    return family
-
-
-def unit_scale(model: Any) -> float:
-    """Metres per file length unit."""
-    import ifcopenshell.util.unit
-
-    return float(ifcopenshell.util.unit.calculate_unit_scale(model))
-
-
-def length_unit_name(scale: float) -> str:
-    for name, value in LENGTH_UNITS.items():
-        if math.isclose(scale, value, rel_tol=1e-9):
-            return name
-    return "m"
-
-
-# --------------------------------------------------------------------------- geometry
-def placement_matrix(entity: Any, *, source: str | None = None) -> np.ndarray:
-    """The 4x4 world matrix of an element's ObjectPlacement (file length units)."""
-    import ifcopenshell.util.placement
-
-    placement = getattr(entity, "ObjectPlacement", None)
-    if placement is None:
-        raise InputError(
-            "missing: every component needs an IfcLocalPlacement",
-            file=source,
-            component=entity_label(entity),
-            field="ObjectPlacement",
-        )
-    try:
-        if not placement.is_a("IfcLocalPlacement"):
-            raise ValueError(f"{placement.is_a()} is not supported")
-        matrix = ifcopenshell.util.placement.get_local_placement(placement)
-    except Exception as exc:
-        raise InputError(
-            f"cannot evaluate the placement ({exc})",
-            file=source,
-            component=entity_label(entity),
-            field="ObjectPlacement",
-            valid=("IfcLocalPlacement",),
-        ) from None
-    matrix = np.asarray(matrix, dtype=float)
-    if (
-        not np.all(np.isfinite(matrix))
-        or min(float(np.linalg.norm(matrix[:3, 0])), float(np.linalg.norm(matrix[:3, 2]))) < 1e-12
-    ):
-        raise InputError(
-            "degenerate placement: a zero-length IfcDirection (Axis or RefDirection)",
-            file=source,
-            component=entity_label(entity),
-            field="ObjectPlacement",
-        )
-    return matrix
-
-
-def orthonormal(matrix: np.ndarray) -> np.ndarray:
-    """The rotation nearest in spirit to a (scaled, sheared, mirrored) 3x3 basis.
-
-    x = first column, z = third column made orthogonal to x, y = z x x.
-    """
-    x = np.asarray(matrix[:3, 0], dtype=float)
-    z = np.asarray(matrix[:3, 2], dtype=float)
-    nx = float(np.linalg.norm(x))
-    if nx < 1e-12:
-        raise ValueError("degenerate x axis")
-    x = x / nx
-    z = z - float(np.dot(z, x)) * x
-    nz = float(np.linalg.norm(z))
-    if nz < 1e-12:  # z parallel to x: fall back on the second column
-        y0 = np.asarray(matrix[:3, 1], dtype=float)
-        z = np.cross(x, y0)
-        nz = float(np.linalg.norm(z))
-        if nz < 1e-12:
-            raise ValueError("degenerate basis")
-    z = z / nz
-    y = np.cross(z, x)
-    out = np.eye(3)
-    out[:, 0], out[:, 1], out[:, 2] = x, y, z
-    return out
-
-
-def matrix_to_pose(matrix: np.ndarray, scale: float = 1.0) -> Pose:
-    """A 4x4 matrix (file units) as a Pose in metres, orthonormalising the rotation."""
-    rotation = orthonormal(matrix[:3, :3])
-    rot = tuple(tuple(float(v) for v in row) for row in rotation)
-    position = (
-        float(matrix[0, 3]) * scale,
-        float(matrix[1, 3]) * scale,
-        float(matrix[2, 3]) * scale,
-    )
-    return Pose.from_rotation(position, rot)  # type: ignore[arg-type]
-
-
-def body_items(entity: Any) -> list[Any]:
-    """The items of an element's Body (else first) shape representation."""
-    shape = getattr(entity, "Representation", None)
-    if shape is None:
-        return []
-    reps = list(shape.Representations or ())
-    if not reps:
-        return []
-    body = next((r for r in reps if r.RepresentationIdentifier == "Body"), reps[0])
-    return list(body.Items or ())
-
-
-def mapped_item_matrix(item: Any) -> np.ndarray:
-    """The 4x4 transformation of an IfcMappedItem (target x origin), scale included."""
-    import ifcopenshell.util.placement
-
-    origin = ifcopenshell.util.placement.get_axis2placement(item.MappingSource.MappingOrigin)
-    target = item.MappingTarget
-    if target.is_a("IfcCartesianTransformationOperator3D"):
-        return np.asarray(
-            ifcopenshell.util.placement.get_cartesiantransformationoperator3d(target) @ origin,
-            dtype=float,
-        )
-    # 2D operator: lift to 3D
-    m = np.eye(4)
-    a1 = np.array(target.Axis1.DirectionRatios if target.Axis1 else (1.0, 0.0), dtype=float)
-    a1 = a1 / np.linalg.norm(a1)
-    a2 = np.array((-a1[1], a1[0]))
-    s = float(target.Scale) if target.Scale is not None else 1.0
-    m[:2, 0], m[:2, 1] = a1 * s, a2 * s
-    m[:2, 3] = target.LocalOrigin.Coordinates[:2]
-    return np.asarray(m @ origin, dtype=float)
-
-
-def element_item_matrices(entity: Any) -> list[np.ndarray]:
-    """One transformation per IfcMappedItem of the body (identity if there are none)."""
-    items = body_items(entity)
-    mapped = [i for i in items if i.is_a("IfcMappedItem")]
-    if len(mapped) < 1:
-        return [np.eye(4)]
-    return [mapped_item_matrix(i) for i in mapped]
 
 
 # --------------------------------------------------------------------------- psets

@@ -10,7 +10,8 @@ import numpy as np
 
 from apprentice.bim.framing.geometry import Box, Shape, element_shapes
 from apprentice.bim.framing.rules import PanelRule
-from apprentice.bim.ifc_import import entity_label, orthonormal, placement_matrix
+from apprentice.bim.ifc_file import entity_label
+from apprentice.bim.ifc_geometry import orthonormal, placement_matrix
 from apprentice.errors import InputError
 from apprentice.scene.pose import Pose
 

@@ -9,9 +9,9 @@ from typing import Any
 
 import numpy as np
 
-from apprentice.bim.ifc_import import (
+from apprentice.bim.ifc_file import entity_label
+from apprentice.bim.ifc_geometry import (
     body_items,
-    entity_label,
     mapped_item_matrix,
     orthonormal,
     placement_matrix,

@@ -1,0 +1,127 @@
+"""The IFC file itself: opening it (schema check, IFC2X3 migrated to IFC4 in memory)
+and naming its entities the way errors do (``#id (GlobalId)``).
+
+Imports nothing else of :mod:`apprentice.bim`, so the geometry and discovery readers
+(and :mod:`apprentice.bim.framing`) can use it without the site assembly.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from apprentice.errors import InputError
+
+SUPPORTED_SCHEMAS: tuple[str, ...] = ("IFC4", "IFC4X3")
+
+
+# --------------------------------------------------------------------------- basics
+def entity_label(entity: Any) -> str:
+    """``#id (GlobalId)``, the way errors name an IFC entity."""
+    guid = entity[0] if entity.is_a("IfcRoot") else None
+    return f"#{entity.id()} ({guid})" if guid else f"#{entity.id()}"
+
+
+def schema_family(identifier: str) -> str | None:
+    """``IFC4`` / ``IFC4X3`` for the schema identifiers apprentice reads, else None."""
+    upper = identifier.upper()
+    if upper.startswith("IFC4X3"):
+        return "IFC4X3"
+    if upper == "IFC4" or upper.startswith("IFC4_"):
+        return "IFC4"
+    return None
+
+
+def _header_schema(path: Path) -> str | None:
+    """The FILE_SCHEMA of a STEP file, read from its header (without parsing the data)."""
+    try:
+        with path.open("rb") as handle:
+            head = handle.read(65536).decode("latin-1")
+    except OSError:
+        return None
+    marker = head.upper().find("FILE_SCHEMA")
+    if marker < 0:
+        return None
+    start = head.find("'", marker)
+    end = head.find("'", start + 1)
+    if start < 0 or end < 0:
+        return None
+    return head[start + 1 : end]
+
+
+#: Schemas read by migrating them in memory to IFC4 (IfcOpenShell's schema migrator).
+MIGRATED_SCHEMAS: tuple[str, ...] = ("IFC2X3",)
+
+
+def migrate_to_ifc4(model: Any) -> Any:
+    """An IFC4 copy of an IFC2X3 model, made in memory by IfcOpenShell's migrator.
+
+    The migrator reports every attribute it cannot carry over on stdout (one line
+    each, thousands on a Revit export); those lines are swallowed here: what matters
+    to apprentice (placements, shapes, types, materials, relations) migrates.
+    """
+    import contextlib
+    import io
+
+    import ifcopenshell
+    import ifcopenshell.util.schema
+
+    new = ifcopenshell.file(schema="IFC4")
+    migrator = ifcopenshell.util.schema.Migrator()
+    with contextlib.redirect_stdout(io.StringIO()):
+        for element in model:
+            migrator.migrate(element, new)
+    return new
+
+
+def open_ifc(path: str | Path, notes: list[str] | None = None) -> Any:
+    """Open an IFC file: IFC4 / IFC4X3 as they are, IFC2X3 migrated to IFC4 in memory.
+
+    A migration is said in one line appended to ``notes``; any other schema is
+    refused with an InputError.
+    """
+    import ifcopenshell
+
+    path = Path(path)
+    source = str(path)
+    if not path.is_file():
+        raise InputError("no such file", file=source)
+    declared = _header_schema(path)
+    readable = (*SUPPORTED_SCHEMAS, *MIGRATED_SCHEMAS)
+    if declared is not None and _family_or_old(declared) is None:
+        raise InputError(
+            f"unsupported IFC schema {declared!r}",
+            file=source,
+            field="FILE_SCHEMA",
+            valid=readable,
+        )
+    from apprentice.bim.ifc_integrity import check_ifc_file
+
+    check_ifc_file(path)  # truncated / damaged STEP text: exit 2 naming the line
+    try:
+        model = ifcopenshell.open(source)
+    except Exception as exc:  # IfcOpenShell raises plain exceptions for parse errors
+        raise InputError(f"cannot read IFC: {exc}", file=source) from None
+    family = _family_or_old(model.schema_identifier)
+    if family is None:
+        raise InputError(
+            f"unsupported IFC schema {model.schema_identifier!r}",
+            file=source,
+            field="FILE_SCHEMA",
+            valid=readable,
+        )
+    if family in MIGRATED_SCHEMAS:
+        try:
+            model = migrate_to_ifc4(model)
+        except Exception as exc:  # the migrator raises plain exceptions too
+            raise InputError(f"cannot migrate {family} to IFC4: {exc}", file=source) from None
+        if notes is not None:
+            notes.append(f"{source}: {family} file, migrated to IFC4 in memory")
+    return model
+
+
+def _family_or_old(identifier: str) -> str | None:
+    family = schema_family(identifier)
+    if family is None and identifier.upper() in MIGRATED_SCHEMAS:
+        return identifier.upper()
+    return family
