@@ -26,60 +26,20 @@ from apprentice.site.model import Site
 from apprentice.twin import make_twin
 from apprentice.twin.base import Twin
 
-#: Consecutive failed executions after which a simulated run gives up (a person at
-#: the GUI would stop and look; the simulated co-worker would retry for ever).
-MAX_CONSECUTIVE_FAILURES = 5
-#: Steps one workpiece may take per operation instance (plus two for its own motions)
-#: before a run is called going round in circles: a real one takes about 5 per instance.
-MAX_STEPS_PER_INSTANCE = 50
 
+def check_budget(session: Session, site: Site) -> None:
+    """End the job in one line (exit 1) once the session's failure watch is spent.
 
-class FailureWatch:
-    """Counts consecutive failed steps (a success resets it) and the steps spent on the
-    current workpiece, so that a run that fails, or goes round in circles, stops."""
-
-    def __init__(self, limit: int = MAX_CONSECUTIVE_FAILURES) -> None:
-        self.limit = limit
-        self.failures = 0
-        self.last: StepRecorded | None = None
-        self.on_workpiece = 0
-        self.latest: StepRecorded | None = None
-
-    def __call__(self, event: object) -> None:
-        if isinstance(event, WorkpieceFinished):
-            self.on_workpiece = 0
-        elif isinstance(event, StepRecorded):
-            self.on_workpiece += 1
-            self.latest = event
-            if event.record.success:
-                self.failures = 0
-            else:
-                self.failures += 1
-                self.last = event
-
-    def check(self, site: Site) -> None:
-        if self.latest is not None:
-            r = self.latest.record
-            budget = MAX_STEPS_PER_INSTANCE * (len(site.instances_of(r.workpiece)) + 2)
-            if self.on_workpiece > budget:
-                # Every step succeeds, yet the workpiece never finishes (e.g. a teacher
-                # that releases the board before reaching the target): the teacher's fault.
-                raise InputError(
-                    f"the co-worker's steps go round in circles on {r.workpiece}: "
-                    f"{self.on_workpiece} steps without finishing it (last {r.primitive} at "
-                    f"{r.session} SDA {r.sda})",
-                    file=site.source,
-                    component=r.workpiece,
-                    field="teacher",
-                )
-        if self.failures >= self.limit and self.last is not None:
-            r = self.last.record
-            raise ExecutionFault(
-                "stuck",
-                f"{site.source}: {r.primitive} on {r.workpiece} failed {self.failures} times "
-                f"in a row ({r.outcome}: {r.message})",
-                {"workpiece": r.workpiece, "primitive": r.primitive, "outcome": r.outcome},
-            )
+    The watch (``sequencing/watch.py``) sees every step, asked or not; a spent budget
+    makes the session hand every decision to a person, and here, where the person is
+    simulated, the job stops instead. With a journal the steps so far are committed
+    and ``apprentice resume`` goes on from them.
+    """
+    spent = session.budget.spent
+    if spent is None:
+        return
+    kind, sentence = spent
+    raise ExecutionFault(kind, f"{site.source}: {sentence}", {"site": site.name})
 
 
 @dataclass
@@ -172,12 +132,10 @@ def run_site(
     if twin_observer is not None:
         session.subscribe(twin_observer)
     coworker = SimulatedCoworker(teacher, registry).attach(session)
-    watch = FailureWatch()
-    session.subscribe(watch)
     try:
         session.setup()  # inside: a cell that never answers still gets its node closed
         while (decision := session.pending) is not None:
-            watch.check(site)
+            check_budget(session, site)
             result.asked += 1  # the approval policy left this decision to a person
             coworker.respond(decision)
     finally:
@@ -234,7 +192,6 @@ class ReplayCoworker:
         return self._lines[self._position :]
 
     def respond(self, session: Session) -> None:
-        from apprentice.errors import InputError
 
         decision = session.pending
         assert decision is not None

@@ -30,7 +30,7 @@ from apprentice.jobs.journal import (
     record_from_line,
     restore,
 )
-from apprentice.jobs.run import FailureWatch, JobResult
+from apprentice.jobs.run import JobResult, check_budget
 from apprentice.knowledge.kb import KnowledgeBase
 from apprentice.knowledge.policy import ProposalPolicy
 from apprentice.knowledge.sqlite import SQLiteStore
@@ -210,16 +210,19 @@ def run_journaled_site(
     session.subscribe(result.supervision)
     attach_policies(session, proposal_policy, approval_policy)
     coworker = SimulatedCoworker(teacher).attach(session)
-    watch = FailureWatch()
-    session.subscribe(watch)
     gate = Acknowledge(observers, journal.last_step(), open_=not sink.restoring)
     session.subscribe(gate)
     try:
         session.setup()
+        restoring = sink.restoring
         result.asked += restore(session, sink)
+        if restoring:
+            # A resumed job gets a fresh failure budget: the steps it stopped on were
+            # counted before the stop, and resuming is a person's decision to go on.
+            session.budget.reset()
         gate.open = True
         while (decision := session.pending) is not None:
-            watch.check(site)
+            check_budget(session, site)
             result.asked += 1  # the approval policy left this decision to a person
             coworker.respond(decision)
         journal.set_meta(f"asked_{index}", result.asked - asked_before)
@@ -307,8 +310,6 @@ def replay_sites(
         attach_policies(session, proposal_policy, None)
         player = ReplayCoworker(own, source)
         coworker = SimulatedCoworker(teacher).attach(session) if teacher is not None else None
-        watch = FailureWatch()
-        session.subscribe(watch)
         live = False
         try:
             session.setup()
@@ -317,7 +318,7 @@ def replay_sites(
                 if coworker is not None and not live:
                     live = decision.kind == "choose" and not player.remaining
                 if live and coworker is not None:
-                    watch.check(site)
+                    check_budget(session, site)
                     coworker.respond(decision)
                 else:
                     player.respond(session)

@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Literal
 
+from apprentice.primitives.conditions import EFFECT_ONLY, Condition
+
 PrimitiveKind = Literal["motion", "sensing", "reasoning"]
 Role = Literal["material", "target", "indicator"]
 
@@ -52,6 +54,10 @@ class Primitive:
     ``roles`` are the parameter roles it accepts (a Reach takes the poses of a
     ``material``, ``target`` or ``indicator``); ``irreversible`` marks primitives
     whose effect cannot be undone (Nail, Screw, Cut, Drill, Caulk, Paint).
+
+    ``requires`` are its preconditions and ``effects`` what its execution makes true
+    (:mod:`apprentice.primitives.conditions`): the session checks both against the
+    sensed scene, the preconditions just before every execution.
     """
 
     name: str
@@ -59,6 +65,8 @@ class Primitive:
     roles: tuple[Role, ...] = ()
     irreversible: bool = False
     description: str = ""
+    requires: tuple[Condition, ...] = ()
+    effects: tuple[Condition, ...] = ()
 
     def __post_init__(self) -> None:
         if not _NAME.match(self.name):
@@ -72,6 +80,19 @@ class Primitive:
                 raise ValueError(f"primitive {self.name}: role {role!r} is not one of {ROLES}")
         if self.irreversible and self.kind != "motion":
             raise ValueError(f"primitive {self.name}: only motion primitives can be irreversible")
+        object.__setattr__(self, "requires", tuple(self.requires))
+        object.__setattr__(self, "effects", tuple(self.effects))
+        for condition in (*self.requires, *self.effects):
+            if not isinstance(condition, Condition):
+                raise ValueError(
+                    f"primitive {self.name}: {condition!r} is not a Condition "
+                    "(apprentice.primitives.conditions)"
+                )
+        for condition in self.requires:
+            if condition.kind in EFFECT_ONLY:
+                raise ValueError(
+                    f"primitive {self.name}: {condition.kind!r} is an effect, not a precondition"
+                )
 
     @property
     def is_motion(self) -> bool:

@@ -8,9 +8,19 @@ list the valid names.
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
+from dataclasses import replace
 
 from apprentice.errors import UnknownNameError
 from apprentice.primitives.base import HIGH_LEVEL_OPERATIONS, Method, Primitive
+from apprentice.primitives.conditions import (
+    OPERATION_START_REQUIRES,
+    OPERATION_TOOL_REQUIRES,
+    Condition,
+    conditions,
+)
+
+#: A tool motion's effect: the instance it works on is sensed complete.
+_COMPLETED = conditions("completed")
 
 
 class Registry:
@@ -47,7 +57,13 @@ class Registry:
 
     # -- methods ----------------------------------------------------------
     def register_method(self, method: Method, *, replace: bool = False) -> Method:
-        """Register a method and its ``start_<method>`` reasoning primitive."""
+        """Register a method and its ``start_<method>`` reasoning primitive.
+
+        ``start_<method>`` gets its operation's preconditions (the workpiece placed, the
+        tool devices free); a motion of the method that declares no preconditions gets
+        those of a tool motion of its operation (safe by default: a plug-in ``Staple``
+        does not run on a holding arm either).
+        """
         if method.name in self._methods and not replace:
             raise ValueError(f"method {method.name!r} is already registered")
         for motion in method.motions:
@@ -66,10 +82,17 @@ class Registry:
                     f"{other.name} in {method.operation}"
                 )
         self._methods[method.name] = method
+        for motion in method.motions:
+            primitive = self._primitives[motion]
+            if not primitive.requires:
+                self._primitives[motion] = _with_conditions(
+                    primitive, OPERATION_TOOL_REQUIRES[method.operation], _COMPLETED
+                )
         start = Primitive(
             method.start_primitive,
             kind="reasoning",
             description=f"create the bottom-layer array of one {method.name} instance",
+            requires=OPERATION_START_REQUIRES[method.operation],
         )
         self._primitives[start.name] = start
         return method
@@ -108,8 +131,34 @@ class Registry:
         return clone
 
 
+def _with_conditions(
+    primitive: Primitive, requires: tuple[Condition, ...], effects: tuple[Condition, ...]
+) -> Primitive:
+    return replace(
+        primitive,
+        requires=(*primitive.requires, *requires),
+        effects=primitive.effects or effects,
+    )
+
+
+def _tool(name: str, description: str, operation: str, end_effector: str) -> Primitive:
+    """A built-in tool motion: its operation's preconditions and its end effector."""
+    return Primitive(
+        name,
+        "motion",
+        irreversible=True,
+        description=description,
+        requires=(
+            *OPERATION_TOOL_REQUIRES[operation],
+            Condition("end_effector", end_effector),
+        ),
+        effects=_COMPLETED,
+    )
+
+
 def builtin_registry() -> Registry:
-    """Table 8's primitives plus start_finishing, Caulk and Paint, and the six methods."""
+    """Table 8's primitives plus start_finishing, Caulk and Paint, and the six methods,
+    with their preconditions and effects."""
     registry = Registry()
     motions = [
         Primitive(
@@ -117,16 +166,38 @@ def builtin_registry() -> Registry:
             "motion",
             roles=("material", "target", "indicator"),
             description="move the end-effector along a pose sequence",
+            # A tool device that carries a board would drag it to the indicator.
+            requires=(Condition("holds_nothing", roles=("indicator",)),),
         ),
-        Primitive("Grasp", "motion", description="close the gripper (vacuum on)"),
-        Primitive("Release", "motion", description="open the gripper (vacuum off)"),
-        Primitive("Withdraw", "motion", description="pull the end-effector back from the work"),
-        Primitive("Nail", "motion", irreversible=True, description="drive a nail"),
-        Primitive("Screw", "motion", irreversible=True, description="drive a screw"),
-        Primitive("Cut", "motion", irreversible=True, description="cut along a cutting plane"),
-        Primitive("Drill", "motion", irreversible=True, description="drill a hole"),
-        Primitive("Caulk", "motion", irreversible=True, description="run a bead of caulk"),
-        Primitive("Paint", "motion", irreversible=True, description="paint a surface"),
+        Primitive(
+            "Grasp",
+            "motion",
+            description="close the gripper (vacuum on)",
+            requires=(
+                Condition("holds_nothing"),
+                Condition("end_effector", "grip|vacuum|suction"),
+            ),
+            effects=conditions("holds_material"),
+        ),
+        Primitive(
+            "Release",
+            "motion",
+            description="open the gripper (vacuum off)",
+            requires=conditions("holds_material", "material_at_target"),
+            effects=conditions("holds_nothing"),
+        ),
+        Primitive(
+            "Withdraw",
+            "motion",
+            description="pull the end-effector back from the work",
+            effects=conditions("withdrawn"),
+        ),
+        _tool("Nail", "drive a nail", "connection", "nail"),
+        _tool("Screw", "drive a screw", "connection", "screw"),
+        _tool("Cut", "cut along a cutting plane", "material_processing", "saw|spindle|router|cut"),
+        _tool("Drill", "drill a hole", "material_processing", "drill"),
+        _tool("Caulk", "run a bead of caulk", "connection", "caulk"),
+        _tool("Paint", "paint a surface", "finishing", "paint|spray"),
     ]
     for primitive in motions:
         registry.register(primitive)
@@ -136,6 +207,7 @@ def builtin_registry() -> Registry:
                 info["start"],
                 "reasoning",
                 description=f"create the transit-layer array of {operation}",
+                requires=OPERATION_START_REQUIRES[operation],
             )
         )
     registry.register(

@@ -11,14 +11,14 @@ from __future__ import annotations
 from typing import Any
 
 import apprentice.sequencing.arrays as arrays
-from apprentice.errors import InvalidChoiceError
 from apprentice.primitives.base import Method
 from apprentice.scene.at import at
-from apprentice.sequencing.session_state import SessionState, _Bottom
+from apprentice.sequencing.safety import SafetyChecks
+from apprentice.sequencing.session_state import _Bottom
 from apprentice.twin.base import Outcome, SceneView
 
 
-class BottomLayer(SessionState):
+class BottomLayer(SafetyChecks):
     """The bottom layer's steps and options (a part of Session)."""
 
     def _bottom_parameters(self) -> dict[str, Any]:
@@ -59,20 +59,8 @@ class BottomLayer(SessionState):
             self._transit.last_method = bottom.method
             self._bottom = None
             return True
-        self._ask("bottom", session, sda, self._bottom_options())
+        self._ask("bottom", session, sda, self._bottom_options(scene))
         return False
-
-    def _tool_device(self, method: Method) -> str:
-        cached = self._tool_cache.get(method.name)
-        if cached is not None:
-            return cached
-        for device in self.site.cell:
-            if all(m in device.primitives for m in method.motions):
-                self._tool_cache[method.name] = device.name
-                return device.name
-        raise InvalidChoiceError(
-            f"no device of the cell executes {method.name}", [d.name for d in self.site.cell]
-        )
 
     def _start_method(self, method: Method, scene: SceneView) -> Outcome:
         """start_<method>: create the bottom array of the next pending instance."""
@@ -83,7 +71,10 @@ class BottomLayer(SessionState):
                 return Outcome(True, data={"instance": instance.name})
         return Outcome(False, "not_applicable", f"no pending {method.name} instance")
 
-    def _bottom_options(self) -> tuple[str, ...]:
+    def _bottom_options(self, scene: SceneView) -> tuple[str, ...]:
+        """The tool's motions on this instance; when a precondition blocks one of them
+        (the board moved, the tool holds a board), ``return_transit`` too, so that a person
+        can leave the instance and put things right on the upper layer."""
         assert self._bottom is not None
         device = self.site.device(self._bottom.device)
         options: list[str] = []
@@ -92,4 +83,6 @@ class BottomLayer(SessionState):
         options.extend(m for m in self._bottom.method.motions if m in device.primitives)
         if "Withdraw" in device.primitives:
             options.append("Withdraw")
+        if self._blocked(options, "bottom", scene):
+            options.append("return_transit")
         return tuple(options)

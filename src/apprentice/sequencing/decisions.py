@@ -36,7 +36,14 @@ def _empty() -> Mapping[str, Any]:
 @fast_init
 @dataclass(frozen=True, slots=True)
 class PendingDecision:
-    """What the session waits for. ``id`` identifies it for conflict detection."""
+    """What the session waits for. ``id`` identifies it for conflict detection.
+
+    ``blocked`` maps each option whose preconditions fail in the sensed scene to the
+    failed condition in plain words (choosing it is refused). ``refusal``, when set, is
+    why this decision waits for a person whatever the approval policy: the proposal or
+    a default transition was refused by a precondition, an execution was refused just
+    before it ran, or the job's failure budget is spent. A front end shows it as is.
+    """
 
     id: int
     kind: DecisionKind
@@ -54,6 +61,8 @@ class PendingDecision:
     instance: str | None = None
     method: str | None = None
     parameters: Mapping[str, Any] = field(default_factory=_empty)
+    blocked: Mapping[str, str] = field(default_factory=_empty)
+    refusal: str | None = None
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -78,6 +87,8 @@ class PendingDecision:
             "instance": self.instance,
             "method": self.method,
             "parameters": dict(self.parameters),
+            "blocked": dict(self.blocked),
+            "refusal": self.refusal,
             "plan": None
             if self.plan is None
             else {

@@ -37,6 +37,23 @@ class DecisionCancelled:
 
 
 @dataclass(frozen=True, slots=True)
+class StepRefused:
+    """A step that did not execute because a precondition failed in the sensed scene.
+
+    ``reason`` names the condition in plain words; ``decided_by`` is who chose the step
+    (``default`` for a default transition, else the choice's kind); nothing was
+    executed or counted, and the decision went to a person.
+    """
+
+    workpiece: str
+    layer: str
+    primitive: str
+    reason: str
+    decided_by: str
+    by: str
+
+
+@dataclass(frozen=True, slots=True)
 class StepRecorded:
     record: StepRecord
 
@@ -57,6 +74,7 @@ Event = (
     | DecisionRequested
     | PlanProposed
     | DecisionCancelled
+    | StepRefused
     | StepRecorded
     | WorkpieceFinished
     | SessionFinished

@@ -34,11 +34,14 @@ class MotionExecution(BottomLayer):
         rejected: bool,
         parameters: Mapping[str, Any] | None,
     ) -> None:
+        self._check_choice(pending, action)
         primitive = self.registry.primitive(action.primitive)
         proposal = pending.proposal.action if pending.proposal else None
         explanation = pending.proposal.evidence.to_json() if pending.proposal else None
         if not primitive.is_motion:
             self._pending = None
+            if primitive.requires and self._refuse(action, pending.layer, decided_by, by):
+                return  # nothing ran; the decision is asked again, of a person
             outcome = self._reason(action.primitive)
             self._record(
                 layer=pending.layer,
@@ -116,6 +119,7 @@ class MotionExecution(BottomLayer):
             instance=choice.request.instance,
             method=choice.request.method,
             parameters=self._request_parameters(choice.request),
+            refusal=self.budget.halted,
         )
         self.bus.emit(PlanProposed(self._pending, plan))
 
@@ -125,6 +129,8 @@ class MotionExecution(BottomLayer):
         assert choice is not None and pending is not None and pending.plan is not None
         self._pending = None
         self._choice = None
+        if self._refuse(choice.action, choice.layer, choice.decided_by, choice.by):
+            return  # the scene no longer allows it: nothing runs, a person decides
         outcome = self.twin.execute(pending.plan)
         upper = self._upper
         if (
@@ -136,6 +142,12 @@ class MotionExecution(BottomLayer):
             grabbed = outcome.data.get("material")
             if isinstance(grabbed, str):
                 upper.material = grabbed
+        if outcome.success:
+            # Checked against the world, not against the twin's word: what the primitive
+            # should have made true is sensed, or the step counts as failed.
+            missing = self._effect_missing(choice.action, choice.layer, self.twin.sense())
+            if missing is not None:
+                outcome = Outcome(False, "effect_not_sensed", missing, outcome.data)
         parameters = self._request_parameters(choice.request)
         if by != choice.by:
             parameters["plan_approved_by"] = by

@@ -330,9 +330,12 @@ class Session(MotionExecution, UpperLayer, TransitLayer):
                         CellSDA("upper", ()),
                         None,
                         tuple(self.remaining_targets()),
+                        refusal=self.budget.halted,
                     )
                     self.bus.emit(DecisionRequested(self._pending))
-                    if not self.approval_policy.needs_person(self._pending):
+                    if self._pending.refusal is None and not self.approval_policy.needs_person(
+                        self._pending
+                    ):
                         self._start_workpiece(target)
                         continue
                     return
@@ -350,10 +353,19 @@ class Session(MotionExecution, UpperLayer, TransitLayer):
                 continue
 
     def _auto(self) -> bool:
-        """Let the approval policy take the pending decision; True when it did."""
+        """Let the approval policy take the pending decision; True when it did.
+
+        Never a decision with a refusal (a failed precondition, a refused execution, a
+        spent failure budget) nor a proposal whose preconditions fail: those go to a
+        person whatever the policy says.
+        """
         pending = self._pending
-        if pending is None or self.twin.stopped or self.approval_policy.needs_person(pending):
+        if pending is None or self.twin.stopped or pending.refusal is not None:
             return False  # a stopped cell: only people answer (it would refuse anyway)
+        if pending.proposal is not None and pending.proposal.action in pending.blocked:
+            return False
+        if self.approval_policy.needs_person(pending):
+            return False
         by = f"policy:{self.approval_policy.name}"
         if pending.kind == "plan":
             self._execute_choice(by=by)

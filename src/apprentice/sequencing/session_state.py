@@ -30,7 +30,8 @@ from apprentice.sequencing.decisions import (
     StepRecord,
     _frozen,
 )
-from apprentice.sequencing.events import DecisionRequested, EventBus, StepRecorded
+from apprentice.sequencing.events import EventBus, StepRecorded
+from apprentice.sequencing.watch import StepBudget
 from apprentice.site.model import Component, Site
 from apprentice.twin.base import MotionRequest, Outcome, Plan, SceneView, Twin
 
@@ -107,6 +108,7 @@ class SessionState:
         confirm_targets: bool = False,
         step_offset: int = 0,
         journal: StepJournal | None = None,
+        budget: StepBudget | None = None,
     ) -> None:
         self.site = site
         self.kb = kb
@@ -118,6 +120,8 @@ class SessionState:
         self.rng = rng if rng is not None else random.Random(site.simulation.seed)
         self.confirm_targets = confirm_targets
         self.journal = journal
+        #: The failure watch of every step, asked or not (sequencing/watch.py).
+        self.budget = budget if budget is not None else StepBudget()
         self.bus = EventBus()
         handlers = site.devices_with("Grasp")
         if not handlers:
@@ -146,6 +150,8 @@ class SessionState:
         self._handler_options: tuple[str, ...] | None = None
         # The plan planned for a proposal before it was approved (see preview_proposal).
         self._preview: tuple[int, MotionRequest, Plan] | None = None
+        # Why the last chosen step was refused just before it ran (shown on the next ask).
+        self._refused: str | None = None
 
     def _next_id(self) -> int:
         self._decision_ids += 1
@@ -215,23 +221,6 @@ class SessionState:
                 decision_id=record.decision_id,
                 site=self.site.name,
             )
+        self.budget.record(record)
         self.bus.emit(StepRecorded(record))
         return record
-
-    def _ask(self, layer: str, session: str, sda: SDA, options: tuple[str, ...]) -> None:
-        assert self._upper is not None
-        proposal = self.proposal_policy.propose(self.kb, session, sda, options)
-        self._pending = PendingDecision(
-            self._next_id(),
-            "choose",
-            self.site.name,
-            self._upper.workpiece.name,
-            layer,
-            session,
-            sda,
-            proposal,
-            options,
-            instance=self._bottom.instance.name if self._bottom else None,
-            method=self._bottom.method.name if self._bottom else None,
-        )
-        self.bus.emit(DecisionRequested(self._pending))

@@ -5,6 +5,12 @@ yet completed in the current context (the workpiece's upper list, or the
 current instance's list); an entry is completed when its execution succeeds.
 When asked it demonstrates that step; when the robot proposes, it approves if
 the proposal equals that step, otherwise it rejects and demonstrates its own.
+
+Like a person, it does not insist on a step the scene refuses: when its next
+upper entry's precondition fails (``PendingDecision.blocked``: a tool step while
+the arm that would do it holds the board, a Release away from the target), it
+takes the first later entry of its list that the scene allows (Release, then
+start_connection on a one-arm cell), and comes back to the skipped one after.
 """
 
 from __future__ import annotations
@@ -148,6 +154,9 @@ class SimulatedCoworker:
         self.teacher = teacher
         self.registry = registry or default_registry()
         self._upper_done = 0
+        # Upper entries done ahead of their turn (a refused entry was skipped for them).
+        self._ahead: set[int] = set()
+        self._jump: int | None = None
         self._instance: str | None = None
         self._instance_done = 0
         self._session: Session | None = None
@@ -164,6 +173,8 @@ class SimulatedCoworker:
     def _observe(self, event: object) -> None:
         if isinstance(event, WorkpieceStarted):
             self._upper_done = 0
+            self._ahead = set()
+            self._jump = None
             self._instance = None
             return
         if not isinstance(event, StepRecorded):
@@ -178,8 +189,11 @@ class SimulatedCoworker:
         if record.layer == "upper":
             position = self._upper_position(record.workpiece)
             upper = self.teacher.upper
+            jump, self._jump = self._jump, None
             if position < len(upper) and str(upper[position]) == record.primitive:
                 self._upper_done = position + 1
+            elif jump is not None and str(upper[jump]) == record.primitive:
+                self._ahead.add(jump)
         elif record.layer == "bottom" and record.parameters.get("instance") == self._instance:
             method = (
                 self._session.site.component(self._instance).method
@@ -203,9 +217,25 @@ class SimulatedCoworker:
     def _upper_position(self, workpiece: str) -> int:
         position = self._upper_done
         upper = self.teacher.upper
-        while position < len(upper) and not self._needs(upper[position], workpiece):
+        while position < len(upper) and (
+            position in self._ahead or not self._needs(upper[position], workpiece)
+        ):
             position += 1
         return position
+
+    def _allowed_instead(self, decision: PendingDecision, position: int) -> int | None:
+        """The first later upper entry the scene allows, for a refused one (or None)."""
+        upper = self.teacher.upper
+        for later in range(position + 1, len(upper)):
+            text = str(upper[later])
+            if (
+                later not in self._ahead
+                and self._needs(upper[later], decision.workpiece)
+                and text in decision.options
+                and text not in decision.blocked
+            ):
+                return later
+        return None
 
     def _repair_placement(self, decision: PendingDecision) -> None:
         """Go back to picking the material up when a placement came undone.
@@ -227,6 +257,7 @@ class SimulatedCoworker:
             return
         picks = [i for i, a in enumerate(upper) if a.primitive == "Reach" and a.role == "material"]
         self._upper_done = picks[0] if picks and picks[0] < released[0] else 0
+        self._ahead = {i for i in self._ahead if i < self._upper_done}
 
     def _skip_unoffered(self, decision: PendingDecision) -> int:
         """Skip ``start_X`` entries the session does not offer (that operation is done)."""
@@ -255,7 +286,20 @@ class SimulatedCoworker:
                     file=self.teacher.source,
                     field="upper",
                 )
-            return str(self.teacher.upper[position])
+            step = str(self.teacher.upper[position])
+            refused = decision.blocked.get(step)
+            if refused is None:
+                return step
+            instead = self._allowed_instead(decision, position)
+            if instead is None:
+                raise InputError(
+                    f"the teacher's next step for {decision.workpiece}, {step}, is refused "
+                    f"({refused}) and no later step of its list is allowed",
+                    file=self.teacher.source,
+                    field=f"upper[{position}]",
+                )
+            self._jump = instead
+            return str(self.teacher.upper[instead])
         if decision.layer == "transit":
             operation = next(
                 op

@@ -8,9 +8,10 @@ Default transitions 1 (the operation is done: back up), 2 (one method is left) a
 from __future__ import annotations
 
 import apprentice.sequencing.arrays as arrays
-from apprentice.primitives.base import HIGH_LEVEL_OPERATIONS, Method
+from apprentice.primitives.base import HIGH_LEVEL_OPERATIONS, Action, Method
 from apprentice.scene.sda import TransitSDA
 from apprentice.sequencing.bottom_layer import BottomLayer
+from apprentice.sequencing.events import StepRefused
 from apprentice.twin.base import SceneView
 
 
@@ -55,6 +56,35 @@ class TransitLayer(BottomLayer):
         elif len(pending) == 1:
             chosen = by_id[next(iter(pending))]  # default transition 2: the only one
         if chosen is not None:
+            start = Action(chosen.start_primitive)
+            reason = self._precondition(start, "transit", scene)
+            if reason is not None:
+                # A default transition is checked like any step: refused, it hands the
+                # decision to a person, who may leave the operation to put things right.
+                assert self._upper is not None
+                self.budget.refused(self._upper.workpiece.name, str(start), reason)
+                self.bus.emit(
+                    StepRefused(
+                        self._upper.workpiece.name,
+                        "transit",
+                        str(start),
+                        reason,
+                        "default",
+                        "robot",
+                    )
+                )
+                options = (
+                    *(m.start_primitive for m in methods if m.motion_id in pending),
+                    "return_upper_layer",
+                )
+                self._ask(
+                    "transit",
+                    session,
+                    sda,
+                    options,
+                    refusal=f"default transition {start} refused: {reason}",
+                )
+                return False
             outcome = self._start_method(chosen, scene)
             self._record(
                 layer="transit",

@@ -12,20 +12,22 @@ import apprentice.sequencing.arrays as arrays
 from apprentice.primitives.base import HIGH_LEVEL_OPERATIONS
 from apprentice.scene.sda import CellSDA
 from apprentice.sequencing.events import WorkpieceFinished, WorkpieceStarted
-from apprentice.sequencing.session_state import SessionState, _Upper
+from apprentice.sequencing.safety import SafetyChecks
+from apprentice.sequencing.session_state import _Upper
 from apprentice.site.model import Component
 from apprentice.twin.base import SceneView
 
 OPERATION_ORDER: tuple[str, ...] = ("material_processing", "connection", "finishing")
 
 
-class UpperLayer(SessionState):
+class UpperLayer(SafetyChecks):
     """The upper layer's steps and options (a part of Session)."""
 
     def _start_workpiece(self, workpiece: Component) -> None:
         """Default transition 5: take the next target and build its upper arrays."""
         self._pending = None
         self._upper = _Upper(workpiece)
+        self.budget.start_workpiece(len(self.site.instances_of(workpiece.name)))
         self.bus.emit(WorkpieceStarted(workpiece.name, self._index, self.site.name))
         scene = self.twin.sense()
         sda = self._upper_sda(scene)
