@@ -23,7 +23,7 @@ import pytest
 
 from apprentice.cli import main
 from apprentice.jobs.run import run_site
-from apprentice.knowledge import open_kb
+from apprentice.knowledge import open_kb, postgres
 from apprentice.knowledge.kb import KnowledgeBase
 from apprentice.scene.sda import TransitSDA
 
@@ -175,7 +175,8 @@ def test_migrate_creates_and_reports_the_schema(
     assert main(["kb", "migrate", url, "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["from"] == 0
     assert main(["kb", "migrate", url, "--json"]) == 0
-    assert json.loads(capsys.readouterr().out) == {"kb": url, "from": 1, "to": 1}
+    version = postgres.SCHEMA_VERSION
+    assert json.loads(capsys.readouterr().out) == {"kb": url, "from": version, "to": version}
     with psycopg.connect(url, autocommit=True) as conn:
         conn.execute("UPDATE apprentice_meta SET value = 99 WHERE key = 'schema_version'")
     assert main(["kb", "show", url]) == 2
@@ -204,7 +205,7 @@ def test_cli_accepts_urls_everywhere(url: str, tmp_path: Path) -> None:
 # -- many writers ------------------------------------------------------------------
 WRITER = """
 import sys
-from apprentice.knowledge import open_kb
+from apprentice.knowledge import open_kb, postgres
 url, robot, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
 kb = open_kb(url)
 for i in range(n):

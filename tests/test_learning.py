@@ -63,13 +63,19 @@ def test_a_nailing_instance_teaches_screwing_with_its_own_motion() -> None:
     assert cut is not None and cut.action == "Cut" and cut.evidence.matched_session == "C"
 
 
-def test_failures_are_kept_apart_and_never_propose_by_themselves() -> None:
+def test_failures_are_kept_apart_and_a_failed_first_try_is_proposed_as_a_retry() -> None:
     kb = open_kb(None)
     kb.record("M", "MT=1,RM=-1,RR=1", "Grasp", outcome="slip")
     sda = upper(MT=1, RM=-1, RR=1)
     paper = PaperProposalPolicy().propose(kb, "M", sda, UPPER_OPTIONS)
     assert paper is not None and paper.action == "Grasp"  # the paper counts a failure too
-    assert ImprovedProposalPolicy().propose(kb, "M", sda, UPPER_OPTIONS) is None
+    retry = ImprovedProposalPolicy().propose(kb, "M", sda, UPPER_OPTIONS)
+    # Proposed again (a person demonstrating the same Grasp again would be wasted), but
+    # with confidence 0: no approval policy ever takes it by itself.
+    assert retry is not None and retry.action == "Grasp"
+    assert retry.evidence.match == "retry" and retry.evidence.confidence == 0.0
+    assert retry.evidence.successes == 0 and retry.evidence.failures == 1
+    assert ImprovedProposalPolicy().propose(kb, "M", sda, ("Reach(material)",)) is None
     kb.record("M", "MT=1,RM=-1,RR=1", "Grasp", outcome="ok")
     kb.record("M", "MT=1,RM=-1,RR=1", "Release", outcome="slip")
     kb.record("M", "MT=1,RM=-1,RR=1", "Release", outcome="slip")

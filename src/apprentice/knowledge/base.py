@@ -68,6 +68,9 @@ class Provenance:
     decision_id: str = ""
     #: The site (job) the decision was taken on; "" when unknown (older KBs).
     site: str = ""
+    #: The cell context it was taken in (sequencing/cell_context.py); "" when unknown.
+    #: Confident approval trusts only evidence earned in the cell it approves for.
+    cell: str = ""
 
 
 class KnowledgeStore(ABC):

@@ -103,7 +103,7 @@ class CachedStore(KnowledgeStore):
         db = self.local._db
         queued = db.execute(
             "SELECT id, session, sda, methods, action, robot, coworker, decided_by, outcome, "
-            "time, source, decision_id, site FROM outbox ORDER BY id"
+            "time, source, decision_id, site, cell FROM outbox ORDER BY id"
         ).fetchall()
         try:
             if queued:

@@ -55,6 +55,7 @@ _PROVENANCE_KEYS = (
     "source",
     "decision_id",
     "site",
+    "cell",
 )
 _BOTTOM_SESSIONS = frozenset(SESSIONS) - TRANSIT_SESSIONS - {"M"}
 _CELL_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")

@@ -7,7 +7,9 @@ The first tier that has an answer wins:
 
 1. ``exact`` - the SDA's own key, as in the paper, but scored by *successful*
    executions. Failed executions are kept apart (from the provenance lines'
-   ``outcome``); an action that has only ever failed is never proposed by itself.
+   ``outcome``). ``retry``: where every action under the key has only failed (a
+   Grasp that slipped on its first try), the failed action is proposed again, as the
+   paper's count would, with confidence 0: a person is always asked.
 2. ``fuzzy`` - the paper's Table 6 search on transit layers (learned keys with the
    same set of pending methods, Eq. 2). Kept before every new tier so that improved
    mode proposes correctly wherever the paper does.
@@ -89,6 +91,7 @@ MATCH_WEIGHT: dict[str, float] = {
     "fuzzy": 0.8,
     "rule": 0.7,
     "prior": 0.25,
+    "retry": 0.0,
 }
 
 _BOTTOM_SESSIONS = {info["bottom"]: op for op, info in HIGH_LEVEL_OPERATIONS.items()}
@@ -256,6 +259,17 @@ class ImprovedProposalPolicy:
                 best = stat
         return best
 
+    @staticmethod
+    def _retry(stats: Sequence[_Stat], options: Collection[str]) -> _Stat | None:
+        """The failed action to try again where nothing under the key ever succeeded."""
+        best: _Stat | None = None
+        for stat in stats:
+            if stat.action not in options or stat.failures <= 0:
+                continue
+            if best is None or (stat.failures, stat.last_seq) > (best.failures, best.last_seq):
+                best = stat
+        return best
+
     def _proposal(
         self,
         action: str,
@@ -327,6 +341,20 @@ class ImprovedProposalPolicy:
                 key,
                 stats,
                 reason=f"learned under this SDA: {best.successes} successful execution(s)",
+            )
+        retry = self._retry(stats, options)
+        if retry is not None:
+            return self._proposal(
+                retry.action,
+                "retry",
+                session,
+                sda,
+                key,
+                stats,
+                reason=(
+                    f"{retry.action} failed {retry.failures} time(s) under this SDA and "
+                    "nothing else was tried here: try it again? (never approved by itself)"
+                ),
             )
         if isinstance(sda, TransitSDA):
             if session in TRANSIT_SESSIONS:

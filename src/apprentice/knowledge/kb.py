@@ -61,6 +61,7 @@ class KnowledgeBase:
         time: str = "",
         decision_id: str = "",
         site: str = "",
+        cell: str = "",
     ) -> Entry:
         """Count one execution. A non-empty ``decision_id`` is counted at most once."""
         if session not in SESSIONS:
@@ -77,6 +78,7 @@ class KnowledgeBase:
             "local",
             decision_id,
             site,
+            cell,
         )
         return self.store.record(session, sda, methods, action, provenance)
 
@@ -113,6 +115,7 @@ class KnowledgeBase:
                     "source": p.source,
                     **({"decision_id": p.decision_id} if p.decision_id else {}),
                     **({"site": p.site} if p.site else {}),
+                    **({"cell": p.cell} if p.cell else {}),
                 }
                 for p in self.store.provenance()
             ],
@@ -136,6 +139,7 @@ class KnowledgeBase:
                     source if p.source == "local" else p.source,
                     p.decision_id,
                     p.site,
+                    p.cell,
                 )
                 for p in lines
             ]
@@ -236,6 +240,7 @@ def knowledge_from_json(data: Any, *, file: str) -> KnowledgeBase:
                 str(item.get("source", file)),
                 str(item.get("decision_id", "")),
                 str(item.get("site", "")),
+                str(item.get("cell", "")),
             )
         )
     kb = KnowledgeBase()

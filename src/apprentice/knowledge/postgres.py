@@ -33,7 +33,7 @@ from apprentice.knowledge.base import (
 )
 from apprentice.scene.sda import MAX_INDEXED_METHODS, pending_numbers
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 URL_PREFIXES = ("postgresql://", "postgres://")
 
 _N = [f"n{i}" for i in range(1, MAX_INDEXED_METHODS + 1)]
@@ -67,6 +67,8 @@ MIGRATIONS: dict[int, tuple[str, ...]] = {
         "WHERE decision_id <> ''",
         "CREATE INDEX IF NOT EXISTS provenance_by_key ON provenance (session, sda)",
     ),
+    # The cell context a decision was taken in (sequencing/cell_context.py).
+    2: ("ALTER TABLE provenance ADD COLUMN IF NOT EXISTS cell text NOT NULL DEFAULT ''",),
 }
 
 _LOCK = 0x61707072  # advisory lock key for migrations ("appr")
@@ -74,9 +76,9 @@ _LOCK = 0x61707072  # advisory lock key for migrations ("appr")
 _RECORD = f"""
 WITH p AS (
     INSERT INTO provenance (session, sda, action, robot, coworker, decided_by, outcome,
-                            time, source, decision_id, site)
+                            time, source, decision_id, site, cell)
     VALUES (%(session)s, %(sda)s, %(action)s, %(robot)s, %(coworker)s, %(decided_by)s,
-            %(outcome)s, %(time)s, %(source)s, %(decision_id)s, %(site)s)
+            %(outcome)s, %(time)s, %(source)s, %(decision_id)s, %(site)s, %(cell)s)
     ON CONFLICT (decision_id) WHERE decision_id <> '' DO NOTHING
     RETURNING 1
 ), k AS (
@@ -103,7 +105,8 @@ _UPSERT_ADD = (
 )
 _INSERT_PROVENANCE = (
     "INSERT INTO provenance (session, sda, action, robot, coworker, decided_by, outcome, "
-    "time, source, decision_id, site) VALUES (%s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s) "
+    "time, source, decision_id, site, cell) "
+    "VALUES (%s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s) "
     "ON CONFLICT (decision_id) WHERE decision_id <> '' DO NOTHING"
 )
 
@@ -125,6 +128,7 @@ def _record_params(
         "source": p.source,
         "decision_id": p.decision_id,
         "site": p.site,
+        "cell": p.cell,
     }
     params.update(zip(_N, numbers(methods, sda), strict=True))
     return params
@@ -169,6 +173,7 @@ def _provenance_values(p: Provenance) -> tuple[str, ...]:
         p.source,
         p.decision_id,
         p.site,
+        p.cell,
     )
 
 
@@ -362,7 +367,7 @@ class PostgresStore(KnowledgeStore):
     def provenance(self) -> Iterator[Provenance]:
         for row in self._run(
             "SELECT session, sda, action, robot, coworker, decided_by, outcome, time, source, "
-            "decision_id, site FROM provenance ORDER BY id"
+            "decision_id, site, cell FROM provenance ORDER BY id"
         ):
             yield Provenance(*row)
 

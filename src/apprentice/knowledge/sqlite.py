@@ -48,7 +48,7 @@ def _numbers(methods: str, sda: str) -> tuple[int | None, ...]:
     return tuple(numbers) + (None,) * (MAX_INDEXED_METHODS - len(numbers))
 
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 #: Page size of new KB files (see SQLiteStore.__init__).
 PAGE_SIZE = 2048
 #: Statements that bring a KB of the given version to the next one (the schema's
@@ -63,6 +63,13 @@ _MIGRATIONS: dict[int, tuple[str, ...]] = {
     # and the outbox.
     2: (
         "ALTER TABLE provenance ADD COLUMN site TEXT NOT NULL DEFAULT ''",
+        "DROP TRIGGER IF EXISTS decision_recorded",
+        "DROP VIEW IF EXISTS decision",
+    ),
+    # v4: provenance.cell (and the outbox's), the cell context a decision was taken in.
+    3: (
+        "ALTER TABLE provenance ADD COLUMN cell TEXT NOT NULL DEFAULT ''",
+        "ALTER TABLE outbox ADD COLUMN cell TEXT NOT NULL DEFAULT ''",
         "DROP TRIGGER IF EXISTS decision_recorded",
         "DROP VIEW IF EXISTS decision",
     ),
@@ -92,7 +99,8 @@ CREATE TABLE IF NOT EXISTS provenance (
     robot TEXT NOT NULL, coworker TEXT NOT NULL, decided_by TEXT NOT NULL,
     outcome TEXT NOT NULL, time TEXT NOT NULL, source TEXT NOT NULL,
     decision_id TEXT NOT NULL DEFAULT '',
-    site TEXT NOT NULL DEFAULT ''
+    site TEXT NOT NULL DEFAULT '',
+    cell TEXT NOT NULL DEFAULT ''
 );
 -- A decision id is counted once: a replay or resume of a recorded decision is refused
 -- by this index, which rolls back the whole INSERT into ``decision`` below.
@@ -103,7 +111,7 @@ CREATE UNIQUE INDEX IF NOT EXISTS provenance_by_decision ON provenance (decision
 -- statement (atomic, and a third of the round trips of doing it from Python).
 CREATE VIEW IF NOT EXISTS decision AS SELECT session, sda, action, '' AS methods,
     NULL AS n1, NULL AS n2, NULL AS n3, NULL AS n4, NULL AS n5, NULL AS n6, NULL AS n7,
-    NULL AS n8, robot, coworker, decided_by, outcome, time, source, decision_id, site
+    NULL AS n8, robot, coworker, decided_by, outcome, time, source, decision_id, site, cell
     FROM provenance;
 CREATE TRIGGER IF NOT EXISTS decision_recorded INSTEAD OF INSERT ON decision BEGIN
     UPDATE meta SET value = value + 1 WHERE key = 'seq';
@@ -115,9 +123,9 @@ CREATE TRIGGER IF NOT EXISTS decision_recorded INSTEAD OF INSERT ON decision BEG
         ON CONFLICT (session, sda, action) DO UPDATE SET
             count = count + 1, last_seq = excluded.last_seq;
     INSERT INTO provenance (session, sda, action, robot, coworker, decided_by, outcome,
-                            time, source, decision_id, site)
+                            time, source, decision_id, site, cell)
         VALUES (NEW.session, NEW.sda, NEW.action, NEW.robot, NEW.coworker, NEW.decided_by,
-                NEW.outcome, NEW.time, NEW.source, NEW.decision_id, NEW.site);
+                NEW.outcome, NEW.time, NEW.source, NEW.decision_id, NEW.site, NEW.cell);
 END;
 -- Decisions taken while a fleet database was unreachable, in order, until pushed.
 CREATE TABLE IF NOT EXISTS outbox (
@@ -126,14 +134,15 @@ CREATE TABLE IF NOT EXISTS outbox (
     robot TEXT NOT NULL, coworker TEXT NOT NULL, decided_by TEXT NOT NULL,
     outcome TEXT NOT NULL, time TEXT NOT NULL, source TEXT NOT NULL,
     decision_id TEXT NOT NULL UNIQUE,
-    site TEXT NOT NULL DEFAULT ''
+    site TEXT NOT NULL DEFAULT '',
+    cell TEXT NOT NULL DEFAULT ''
 );
 """
 
 
 _INSERT_PROVENANCE = (
     "INSERT OR IGNORE INTO provenance (session, sda, action, robot, coworker, decided_by, "
-    "outcome, time, source, decision_id, site) VALUES (?,?,?,?,?,?,?,?,?,?,?)"
+    "outcome, time, source, decision_id, site, cell) VALUES (?,?,?,?,?,?,?,?,?,?,?,?)"
 )
 #: Adds ``count`` to a mapping (creating it), keeping the newer sequence number.
 _UPSERT_ADD = (
@@ -180,6 +189,7 @@ def _provenance_values(p: Provenance) -> tuple[str, ...]:
         p.source,
         p.decision_id,
         p.site,
+        p.cell,
     )
 
 
@@ -251,6 +261,10 @@ class SQLiteStore(KnowledgeStore):
         try:
             while version < SCHEMA_VERSION:
                 for statement in _MIGRATIONS[version]:
+                    if statement.startswith("ALTER TABLE outbox") and not db.execute(
+                        "SELECT 1 FROM sqlite_master WHERE type='table' AND name='outbox'"
+                    ).fetchone():
+                        continue  # older than the outbox: the schema below creates it whole
                     db.execute(statement)
                 version += 1
             for statement in _statements(_SCHEMA):
@@ -454,6 +468,7 @@ class SQLiteStore(KnowledgeStore):
             p.source,
             p.decision_id,
             p.site,
+            p.cell,
         )
         # The WAL-index header before our commit, if the cache is fresh as of it (see
         # _own_commit); None when a transaction is already open (the commit comes later).
@@ -468,14 +483,14 @@ class SQLiteStore(KnowledgeStore):
         try:
             db.execute(
                 "INSERT INTO decision VALUES "
-                "(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                "(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 values,
             )
             if outbox:
                 db.execute(
                     "INSERT INTO outbox (session, sda, methods, action, robot, coworker, "
-                    "decided_by, outcome, time, source, decision_id, site) "
-                    "VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
+                    "decided_by, outcome, time, source, decision_id, site, cell) "
+                    "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)",
                     (session, sda, methods, action, *_provenance_values(p)[3:]),
                 )
                 db.execute("COMMIT")
@@ -526,7 +541,7 @@ class SQLiteStore(KnowledgeStore):
     def provenance(self) -> Iterator[Provenance]:
         cursor = self._db.execute(
             "SELECT session, sda, action, robot, coworker, decided_by, outcome, time, source, "
-            "decision_id, site FROM provenance ORDER BY id"
+            "decision_id, site, cell FROM provenance ORDER BY id"
         )
         for row in cursor:
             yield Provenance(*row)

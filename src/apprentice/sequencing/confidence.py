@@ -8,10 +8,18 @@ At or above the threshold the proposal *and then its motion plan* are approved b
 the policy; below it a person is asked, for both. A demonstration always waits
 for a person.
 
+Evidence knows where it was earned: every decision is recorded with its cell
+context (``sequencing/cell_context.py``). A proposal is auto-approved only when
+its action was executed successfully under the matched SDA *in this cell
+context*; knowledge from another cell (another arrangement of devices) is
+proposed, but asked of a person until it has been confirmed here.
+
 Irreversible primitives (Nail, Screw, Cut, Drill, Caulk, Paint, any primitive
 registered ``irreversible``) are never executed without a person unless the
 supervisor gave a *standing approval* for that primitive (``--standing Nail``);
-a standing approval is withdrawn at the first failure of that primitive.
+a standing approval is withdrawn at the first failure of that primitive, and
+applies only where the session found the step's preconditions held (a refused
+or blocked step always goes to a person, whatever this policy says).
 
 Safety rule (the session's): no motion primitive executes without an approval -
 here a person's, or this policy's, which only approves plans of proposals it
@@ -27,7 +35,13 @@ from typing import TYPE_CHECKING
 from apprentice.knowledge.improved import confidence_of
 from apprentice.primitives.base import Action
 from apprentice.primitives.registry import Registry, default_registry
-from apprentice.sequencing.events import DecisionCancelled, PlanProposed, StepRecorded
+from apprentice.sequencing.cell_context import decision_context
+from apprentice.sequencing.events import (
+    DecisionCancelled,
+    DecisionRequested,
+    PlanProposed,
+    StepRecorded,
+)
 
 if TYPE_CHECKING:
     from apprentice.sequencing.session import PendingDecision, Session
@@ -51,9 +65,16 @@ class ConfidentApproval:
     withdrawn: list[tuple[str, int, str]] = field(default_factory=list)
     #: Audit of the policy's own approvals: (decision id, kind, primitive, confidence).
     approvals: list[tuple[int, str, str, float]] = field(default_factory=list)
+    #: The cell context approvals are for (set by :meth:`attach` from the session).
+    cell: str = ""
+    #: Successful executions per (decision context, session, SDA key, action) in
+    #: :attr:`cell` (the context adds the options the scene refused at the decision).
+    confirmed: dict[tuple[str, str, str, str], int] = field(default_factory=dict)
     name: str = field(default="", init=False)
     _active: set[str] = field(default_factory=set, init=False)
     _approved: tuple[str, str, str, str, float] | None = field(default=None, init=False)
+    #: The refused options of the latest decision per (session, SDA key), for its record.
+    _blocked: dict[tuple[str, str], tuple[str, ...]] = field(default_factory=dict, init=False)
 
     def __post_init__(self) -> None:
         if not self.supervisor:
@@ -80,14 +101,40 @@ class ConfidentApproval:
         return frozenset(self._active)
 
     def attach(self, session: Session) -> Callable[[], None]:
-        """Watch the session's steps so that a failure withdraws a standing approval."""
+        """Learn the session's cell context and what was confirmed in it (from the
+        knowledge base's provenance), and watch its steps: a success confirms, a
+        failure withdraws a standing approval."""
+        if session.cell_context != self.cell:
+            self.cell = session.cell_context
+            self.confirmed = {}
+            prefix = self.cell + "|"
+            for line in session.kb.store.provenance():
+                if line.outcome == "ok" and line.cell.startswith(prefix):
+                    where = (line.cell, line.session, line.sda, line.action)
+                    self.confirmed[where] = self.confirmed.get(where, 0) + 1
+        self._blocked = {}
         return session.subscribe(self)
 
+    def confirmed_here(self, context: str, session: str, key: str, action: str) -> bool:
+        """Whether ``action`` succeeded under ``key`` in this decision context."""
+        return self.confirmed.get((context, session, key, action), 0) > 0
+
     def __call__(self, event: object) -> None:
+        if isinstance(event, DecisionRequested):
+            decision = event.decision
+            if decision.kind == "choose":
+                self._blocked[(decision.session, decision.sda.key)] = tuple(decision.blocked)
+            return
         if not isinstance(event, StepRecorded):
             return
         record = event.record
-        if record.success or record.decided_by == "default":
+        if record.decided_by == "default":
+            return
+        if record.success:
+            blocked = self._blocked.get((record.session, record.sda), ())
+            context = decision_context(self.cell, blocked)
+            where = (context, record.session, record.sda, record.primitive)
+            self.confirmed[where] = self.confirmed.get(where, 0) + 1
             return
         try:
             primitive = Action.parse(record.primitive).primitive
@@ -113,6 +160,18 @@ class ConfidentApproval:
             value = confidence_of(proposal.evidence, proposal.action)
             if value < self.threshold:
                 return True
+            evidence = proposal.evidence
+            context = decision_context(self.cell, decision.blocked)
+            if not (
+                self.confirmed_here(context, decision.session, decision.sda.key, proposal.action)
+                or self.confirmed_here(
+                    context,
+                    evidence.matched_session or decision.session,
+                    evidence.matched,
+                    proposal.action,
+                )
+            ):
+                return True  # earned in another cell, or never here: a person confirms it
             self._approved = (
                 decision.workpiece,
                 decision.session,

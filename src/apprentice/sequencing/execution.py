@@ -55,6 +55,7 @@ class MotionExecution(BottomLayer):
                 by=by,
                 parameters=self._bottom_parameters(),
                 explanation=explanation,
+                blocked=tuple(pending.blocked),
             )
             return
         # Resolve parameters first: a bad one raises and leaves the decision pending.
@@ -71,6 +72,7 @@ class MotionExecution(BottomLayer):
             pending.layer,
             request,
             explanation=explanation,
+            blocked=tuple(pending.blocked),
         )
         self._choice = choice
         preview, self._preview = self._preview, None
@@ -93,6 +95,7 @@ class MotionExecution(BottomLayer):
                 by=by,
                 parameters=self._request_parameters(request),
                 explanation=explanation,
+                blocked=tuple(pending.blocked),
             )
             return
         choice.plans.append(plan)
@@ -163,6 +166,7 @@ class MotionExecution(BottomLayer):
             by=choice.by,
             parameters=parameters,
             explanation=choice.explanation,
+            blocked=choice.blocked,
         )
 
     @staticmethod

@@ -6,6 +6,12 @@ needing a random set of connection methods (nailing, screwing, caulking) and of
 material-preparation methods (cutting, drilling), one to four instances each.
 The co-worker follows the case studies' method statement with a random order
 of methods (``first``) per job. The randomness is passed in (``random.Random``).
+
+With ``mixed_cells`` each phase runs in one of three cells (:data:`CELLS`): the
+case studies' two arms, one arm that handles the board and carries every tool
+but the saw, or a handling arm with a nail gun beside a tool arm. Knowledge then
+moves between cells whose same SDA asks for different steps (a one-arm cell must
+release the board before it nails), as on a site with more than one cell.
 """
 
 from __future__ import annotations
@@ -28,6 +34,32 @@ CELL = (
     ),
     Device("cnc", "machine", ("Reach", "Withdraw", "Cut"), base=Pose(0.0, -1.5, 0)),
 )
+ONE_ARM = (
+    Device(
+        "one-arm",
+        "arm",
+        ("Reach", "Grasp", "Release", "Withdraw", "Nail", "Screw", "Drill", "Caulk"),
+        reach=2.7,
+    ),
+    Device("cnc", "machine", ("Reach", "Withdraw", "Cut"), base=Pose(0.0, -1.5, 0)),
+)
+NAILING_HANDLER = (
+    Device("nailing-handler", "arm", ("Reach", "Grasp", "Release", "Withdraw", "Nail"), reach=2.7),
+    Device(
+        "tool-arm",
+        "arm",
+        ("Reach", "Withdraw", "Screw", "Drill", "Caulk"),
+        base=Pose(1.2, 0.8, 0),
+        reach=2.7,
+    ),
+    Device("cnc", "machine", ("Reach", "Withdraw", "Cut"), base=Pose(0.0, -1.5, 0)),
+)
+#: The cells a mixed job's phases run in.
+CELLS: dict[str, tuple[Device, ...]] = {
+    "two-arm": CELL,
+    "one-arm": ONE_ARM,
+    "nailing-handler": NAILING_HANDLER,
+}
 CONNECTIONS = ("nailing", "screwing", "caulking")
 PREPARATIONS = ("cutting", "drilling")
 MOTIONS = {
@@ -75,7 +107,7 @@ def random_teacher(rng: random.Random) -> Teacher:
     )
 
 
-def random_phase(rng: random.Random, index: int) -> Site:
+def random_phase(rng: random.Random, index: int, cell: tuple[Device, ...] = CELL) -> Site:
     """One site: one to three workpieces with random methods and instance counts."""
     components: list[Component] = []
     for k in range(rng.randint(1, 3)):
@@ -129,12 +161,19 @@ def random_phase(rng: random.Random, index: int) -> Site:
     return Site(
         f"phase-{index}",
         tuple(components),
-        CELL,
+        cell,
         simulation=Simulation(seed=rng.randint(0, 10_000)),
     )
 
 
-def random_job(rng: random.Random, phases: int) -> tuple[list[Site], Teacher]:
-    """``phases`` sites run one after another on one KB, and their co-worker."""
+def random_job(
+    rng: random.Random, phases: int, *, mixed_cells: bool = False
+) -> tuple[list[Site], Teacher]:
+    """``phases`` sites run one after another on one KB, and their co-worker; with
+    ``mixed_cells`` each phase in a cell drawn from :data:`CELLS`."""
     teacher = random_teacher(rng)
-    return [random_phase(rng, i + 1) for i in range(phases)], teacher
+    sites = []
+    for i in range(phases):
+        cell = CELLS[rng.choice(sorted(CELLS))] if mixed_cells else CELL
+        sites.append(random_phase(rng, i + 1, cell))
+    return sites, teacher

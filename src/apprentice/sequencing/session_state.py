@@ -23,6 +23,7 @@ from apprentice.primitives.base import Action, Method
 from apprentice.primitives.registry import Registry, default_registry
 from apprentice.scene.sda import SDA
 from apprentice.sequencing.approval import ApprovalPolicy, AskEveryStep
+from apprentice.sequencing.cell_context import cell_context, decision_context
 from apprentice.sequencing.decisions import (
     DecidedBy,
     PendingDecision,
@@ -88,6 +89,8 @@ class _Choice:
     request: MotionRequest
     plans: list[Plan] = field(default_factory=list)
     explanation: Mapping[str, Any] | None = None
+    #: The options the scene refused at the decision (its context in the KB).
+    blocked: tuple[str, ...] = ()
 
 
 class SessionState:
@@ -128,6 +131,8 @@ class SessionState:
             raise InvalidChoiceError(f"{site.source}: no device of the cell owns Grasp")
         self.handler = handlers[0].name
         self.robot = robot or self.handler
+        #: What the handling robot and the other devices do (recorded with every decision).
+        self.cell_context = cell_context(site, self.registry, self.handler)
         self._targets: list[Component] = list(site.targets)
         self._index = 0
         self._upper: _Upper | None = None
@@ -171,6 +176,7 @@ class SessionState:
         rejected: bool = False,
         by: str = "robot",
         explanation: Mapping[str, Any] | None = None,
+        blocked: tuple[str, ...] = (),
     ) -> StepRecord:
         assert self._upper is not None
         self._steps += 1
@@ -220,6 +226,7 @@ class SessionState:
                 time=record.time,
                 decision_id=record.decision_id,
                 site=self.site.name,
+                cell=decision_context(self.cell_context, blocked),
             )
         self.budget.record(record)
         self.bus.emit(StepRecorded(record))
