@@ -261,9 +261,12 @@ class SQLiteStore(KnowledgeStore):
         try:
             while version < SCHEMA_VERSION:
                 for statement in _MIGRATIONS[version]:
-                    if statement.startswith("ALTER TABLE outbox") and not db.execute(
-                        "SELECT 1 FROM sqlite_master WHERE type='table' AND name='outbox'"
-                    ).fetchone():
+                    if (
+                        statement.startswith("ALTER TABLE outbox")
+                        and not db.execute(
+                            "SELECT 1 FROM sqlite_master WHERE type='table' AND name='outbox'"
+                        ).fetchone()
+                    ):
                         continue  # older than the outbox: the schema below creates it whole
                     db.execute(statement)
                 version += 1
