@@ -142,9 +142,8 @@ class ConfidentApproval:
             return
         if primitive in self._active:
             self._active.discard(primitive)
-            self.withdrawn.append(
-                (primitive, record.step, f"{record.outcome}: {record.message}".strip(": "))
-            )
+            why = f"{record.outcome}: {record.message}" if record.message else record.outcome
+            self.withdrawn.append((primitive, record.step, why))
 
     def _irreversible(self, action: str) -> bool:
         assert self.registry is not None
@@ -160,17 +159,12 @@ class ConfidentApproval:
             value = confidence_of(proposal.evidence, proposal.action)
             if value < self.threshold:
                 return True
+            # The matched key is the SDA's own for an exact match; a generalised or nearest
+            # one must have been confirmed under the key it was matched on.
             evidence = proposal.evidence
+            where = evidence.matched_session or decision.session
             context = decision_context(self.cell, decision.blocked)
-            if not (
-                self.confirmed_here(context, decision.session, decision.sda.key, proposal.action)
-                or self.confirmed_here(
-                    context,
-                    evidence.matched_session or decision.session,
-                    evidence.matched,
-                    proposal.action,
-                )
-            ):
+            if not self.confirmed_here(context, where, evidence.matched, proposal.action):
                 return True  # earned in another cell, or never here: a person confirms it
             self._approved = (
                 decision.workpiece,
@@ -185,18 +179,18 @@ class ConfidentApproval:
             approved, self._approved = self._approved, None
             if approved is None or decision.decided_by != "learned":
                 return True
-            if approved[:4] != (
+            workpiece, session, key, chosen, value = approved
+            if (workpiece, session, key, chosen) != (
                 decision.workpiece,
                 decision.session,
                 decision.sda.key,
                 decision.chosen,
             ):
                 return True
-            chosen = decision.chosen or ""
             irreversible = decision.irreversible or self._irreversible(chosen)
             if irreversible and Action.parse(chosen).primitive not in self._active:
                 return True
-            self.approvals.append((decision.id, "plan", chosen, approved[4]))
+            self.approvals.append((decision.id, "plan", chosen, value))
             return False
         return True
 
@@ -207,20 +201,22 @@ class SupervisionCounter:
 
     registry: Registry | None = None
     auto_irreversible: int = 0
-    _planned: bool = field(default=False, init=False)
+    #: Plans shown since the last step: a step after a plan is an execution (a step
+    #: without one is a planning error or a reasoning primitive).
+    _plans: int = field(default=0, init=False)
 
     def __call__(self, event: object) -> None:
         if isinstance(event, PlanProposed):
-            self._planned = True  # a step after a plan is an execution (not a planning error)
+            self._plans += 1
             return
         if isinstance(event, DecisionCancelled):
-            self._planned = False
+            self._plans = 0
             return
         if not isinstance(event, StepRecorded):
             return
         record = event.record
-        planned, self._planned = self._planned, False
-        if record.decided_by == "default" or not planned:
+        plans, self._plans = self._plans, 0
+        if record.decided_by == "default" or plans <= 0:
             return
         registry = self.registry or default_registry()
         try:

@@ -132,11 +132,10 @@ def _problem(condition: Condition, name: str, s: Situation) -> str | None:
         if s.instance is None or name in scene.completed(s.instance):
             return None
         return f"{name} on {s.instance} is not sensed complete"
-    if kind == "withdrawn":
-        if scene.withdrawn_from(device) == s.workpiece.name:
-            return None
-        return f"{device} is not sensed withdrawn from {s.workpiece.name} after {name}"
-    raise AssertionError(f"unhandled condition kind {kind!r}")  # pragma: no cover
+    # the last kind of CONDITION_KINDS: "withdrawn"
+    if scene.withdrawn_from(device) == s.workpiece.name:
+        return None
+    return f"{device} is not sensed withdrawn from {s.workpiece.name} after {name}"
 
 
 def _holder(s: Situation, material: str) -> str | None:
