@@ -618,6 +618,9 @@ def test_supervision_counter_counts_irreversible_executions_no_person_approved()
     assert counter.auto_irreversible == 1
     counter(StepRecorded(by_policy))  # the next step had no plan of its own
     assert counter.auto_irreversible == 1
+    counter(PlanProposed(plan_of("Grasp"), Plan(MotionRequest("Grasp", "arm", "stud"), ())))
+    counter(StepRecorded(by_policy))  # a Nail whose plan was not shown: not an execution
+    assert counter.auto_irreversible == 1
     counter(PlanProposed(plan_of("Nail"), plan))
     counter(StepRecorded(record("Nail", by="ana")))
     counter(PlanProposed(plan_of("Nail"), plan))

@@ -201,27 +201,30 @@ class SupervisionCounter:
 
     registry: Registry | None = None
     auto_irreversible: int = 0
-    #: Plans shown since the last step: a step after a plan is an execution (a step
-    #: without one is a planning error or a reasoning primitive).
-    _plans: int = field(default=0, init=False)
+    #: Primitives whose plans were shown since the last step: a step of one of them is
+    #: an execution (a step without a plan is a planning error or a reasoning primitive).
+    _planned: list[str] = field(default_factory=list, init=False)
 
     def __call__(self, event: object) -> None:
         if isinstance(event, PlanProposed):
-            self._plans += 1
+            self._planned.append(event.plan.request.primitive)
             return
         if isinstance(event, DecisionCancelled):
-            self._plans = 0
+            self._planned.clear()
             return
         if not isinstance(event, StepRecorded):
             return
         record = event.record
-        plans, self._plans = self._plans, 0
-        if record.decided_by == "default" or plans <= 0:
+        planned = set(self._planned)
+        self._planned.clear()
+        if record.decided_by == "default":
             return
         registry = self.registry or default_registry()
         try:
             name = Action.parse(record.primitive).primitive
         except ValueError:
+            return
+        if name not in planned:
             return
         if not registry.has_primitive(name) or not registry.primitive(name).irreversible:
             return
