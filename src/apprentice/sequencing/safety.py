@@ -68,27 +68,41 @@ class SafetyChecks(SessionState):
                 names[self._tool_device(method)] = None
         return tuple(self.site.device(n) for n in names)
 
-    def _situation(self, primitive: str, layer: str, scene: SceneView) -> Situation:
+    def _situation(
+        self, primitive: str, layer: str, scene: SceneView, base: Situation | None = None
+    ) -> Situation:
+        """Where ``primitive`` would act; ``base``, one made for the same layer and scene,
+        saves building the parts all primitives share."""
         assert self._upper is not None
+        tools = self._tools_for(primitive, scene)
+        if base is not None and base.scene is scene:
+            if not tools:
+                return base
+            device, material, instance = base.device, base.material, base.instance
+        else:
+            device, material = self._acting(layer), self._upper.material
+            bottom = self._bottom
+            instance = bottom.instance.name if bottom is not None and layer == "bottom" else None
         return Situation(
             scene,
-            self._acting(layer),
+            device,
             self._upper.workpiece,
-            self._upper.material,
+            material,
             self.site.tolerance,
             self.site.cell,
-            self._tools_for(primitive, scene),
-            self._bottom.instance.name if self._bottom is not None and layer == "bottom" else None,
+            tools,
+            instance,
         )
 
-    def _precondition(self, action: Action, layer: str, scene: SceneView) -> str | None:
+    def _precondition(
+        self, action: Action, layer: str, scene: SceneView, base: Situation | None = None
+    ) -> str | None:
         """The failed precondition of ``action`` in ``scene`` (plain words), or None."""
         primitive = self.registry.primitive(action.primitive)
         if not primitive.requires:
             return None
-        return failed_condition(
-            primitive, action.role, self._situation(action.primitive, layer, scene)
-        )
+        situation = self._situation(action.primitive, layer, scene, base)
+        return failed_condition(primitive, action.role, situation)
 
     def _effect_missing(self, action: Action, layer: str, scene: SceneView) -> str | None:
         primitive = self.registry.primitive(action.primitive)
@@ -99,9 +113,23 @@ class SafetyChecks(SessionState):
         )
 
     def _blocked(self, options: Iterable[str], layer: str, scene: SceneView) -> dict[str, str]:
+        """The options whose preconditions fail in ``scene``, with the reason. Each
+        option is checked once per sensed scene (the bottom layer asks twice)."""
+        memo = self._blocked_memo
+        if memo is None or memo[0] is not scene or memo[1] != layer:
+            memo = (scene, layer, {})
+            self._blocked_memo = memo
+        reasons = memo[2]
         blocked: dict[str, str] = {}
+        base: Situation | None = None
         for option in options:
-            reason = self._precondition(Action.parse(option), layer, scene)
+            if option in reasons:
+                reason = reasons[option]
+            else:
+                if base is None:
+                    base = self._situation("", layer, scene)
+                action = Action.parse(option)
+                reason = reasons[option] = self._precondition(action, layer, scene, base)
             if reason is not None:
                 blocked[option] = reason
         return blocked

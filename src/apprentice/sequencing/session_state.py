@@ -157,6 +157,8 @@ class SessionState:
         self._preview: tuple[int, MotionRequest, Plan] | None = None
         # Why the last chosen step was refused just before it ran (shown on the next ask).
         self._refused: str | None = None
+        # (scene, layer, option -> failed precondition or None): checked once per scene.
+        self._blocked_memo: tuple[SceneView, str, dict[str, str | None]] | None = None
 
     def _next_id(self) -> int:
         self._decision_ids += 1
