@@ -23,6 +23,7 @@ from apprentice.primitives.base import Action, Method
 from apprentice.primitives.registry import Registry, default_registry
 from apprentice.scene.sda import SDA
 from apprentice.sequencing.approval import ApprovalPolicy, AskEveryStep
+from apprentice.sequencing.cell_context import cell_context, decision_context
 from apprentice.sequencing.decisions import (
     DecidedBy,
     PendingDecision,
@@ -30,7 +31,8 @@ from apprentice.sequencing.decisions import (
     StepRecord,
     _frozen,
 )
-from apprentice.sequencing.events import DecisionRequested, EventBus, StepRecorded
+from apprentice.sequencing.events import EventBus, StepRecorded
+from apprentice.sequencing.watch import StepBudget
 from apprentice.site.model import Component, Site
 from apprentice.twin.base import MotionRequest, Outcome, Plan, SceneView, Twin
 
@@ -87,6 +89,8 @@ class _Choice:
     request: MotionRequest
     plans: list[Plan] = field(default_factory=list)
     explanation: Mapping[str, Any] | None = None
+    #: The options the scene refused at the decision (its context in the KB).
+    blocked: tuple[str, ...] = ()
 
 
 class SessionState:
@@ -107,6 +111,7 @@ class SessionState:
         confirm_targets: bool = False,
         step_offset: int = 0,
         journal: StepJournal | None = None,
+        budget: StepBudget | None = None,
     ) -> None:
         self.site = site
         self.kb = kb
@@ -118,12 +123,16 @@ class SessionState:
         self.rng = rng if rng is not None else random.Random(site.simulation.seed)
         self.confirm_targets = confirm_targets
         self.journal = journal
+        #: The failure watch of every step, asked or not (sequencing/watch.py).
+        self.budget = budget if budget is not None else StepBudget()
         self.bus = EventBus()
         handlers = site.devices_with("Grasp")
         if not handlers:
             raise InvalidChoiceError(f"{site.source}: no device of the cell owns Grasp")
         self.handler = handlers[0].name
         self.robot = robot or self.handler
+        #: What the handling robot and the other devices do (recorded with every decision).
+        self.cell_context = cell_context(site, self.registry, self.handler)
         self._targets: list[Component] = list(site.targets)
         self._index = 0
         self._upper: _Upper | None = None
@@ -146,6 +155,10 @@ class SessionState:
         self._handler_options: tuple[str, ...] | None = None
         # The plan planned for a proposal before it was approved (see preview_proposal).
         self._preview: tuple[int, MotionRequest, Plan] | None = None
+        # Why the last chosen step was refused just before it ran (shown on the next ask).
+        self._refused: str | None = None
+        # (scene, layer, option -> failed precondition or None): checked once per scene.
+        self._blocked_memo: tuple[SceneView, str, dict[str, str | None]] | None = None
 
     def _next_id(self) -> int:
         self._decision_ids += 1
@@ -165,6 +178,7 @@ class SessionState:
         rejected: bool = False,
         by: str = "robot",
         explanation: Mapping[str, Any] | None = None,
+        blocked: tuple[str, ...] = (),
     ) -> StepRecord:
         assert self._upper is not None
         self._steps += 1
@@ -214,24 +228,8 @@ class SessionState:
                 time=record.time,
                 decision_id=record.decision_id,
                 site=self.site.name,
+                cell=decision_context(self.cell_context, blocked),
             )
+        self.budget.record(record)
         self.bus.emit(StepRecorded(record))
         return record
-
-    def _ask(self, layer: str, session: str, sda: SDA, options: tuple[str, ...]) -> None:
-        assert self._upper is not None
-        proposal = self.proposal_policy.propose(self.kb, session, sda, options)
-        self._pending = PendingDecision(
-            self._next_id(),
-            "choose",
-            self.site.name,
-            self._upper.workpiece.name,
-            layer,
-            session,
-            sda,
-            proposal,
-            options,
-            instance=self._bottom.instance.name if self._bottom else None,
-            method=self._bottom.method.name if self._bottom else None,
-        )
-        self.bus.emit(DecisionRequested(self._pending))
