@@ -389,6 +389,10 @@ def test_a_cell_silent_altogether_is_waited_for_but_a_silent_camera_is_not(
     twin.setup(site)
     try:
         cell.frozen.set()
+        drained = -1
+        while twin.joint_messages != drained:  # what was in flight when the cell froze
+            drained = twin.joint_messages
+            time.sleep(0.2)
         thaw = threading.Timer(1.6, cell.frozen.clear)
         thaw.start()
         begun = time.monotonic()

@@ -214,21 +214,27 @@ class Ros2Twin(Twin):
             self._changed.notify_all()
 
     def _missing(self, since: float, stamp: int | None = None) -> list[str]:
-        """Topics with no message received after ``since`` (monotonic s), or, for poses,
-        stamped at or after ``stamp`` (the cell's clock, ns)."""
+        """Topics with no message received after ``since`` (monotonic s) or, given
+        ``stamp`` (the cell's clock, ns), none stamped at or after it."""
         missing: list[str] = []
+        # With a stamp, only the cell's clock counts: a pose published mid-motion and
+        # delivered after the arrival was noticed is received late but shows the board
+        # where it was (CI: a held sheet sensed 0.100 m short of its target).
         for wire in self.wire.devices.values():
             stale = [
                 j
                 for j in wire.joint_names
-                if self._joint_state.get(j, (0, -1.0))[1] < since
-                and (stamp is None or self._joint_stamps.get(j, -1) < stamp)
+                if (
+                    self._joint_stamps.get(j, -1) < stamp
+                    if stamp is not None
+                    else self._joint_state.get(j, (0, -1.0))[1] < since
+                )
             ]
             if stale:
                 missing.append(f"{JOINT_STATES} ({wire.device}: {', '.join(stale)})")
         for name, topic in self.wire.pose_topics.items():
             _, received, stamped = self._poses.get(name, (None, -1.0, -1))
-            if received < since and (stamp is None or stamped < stamp):
+            if stamped < stamp if stamp is not None else received < since:
                 missing.append(topic)
         return missing
 
