@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import socket
 import shutil
 import subprocess
 import sys
@@ -144,7 +145,8 @@ def test_kb_export_import_merge_show(capsys: pytest.CaptureFixture[str], tmp_pat
     }
     assert upper[("MT=1,RR=1,CC=1", "Reach(material)")] == 2
     code, out, _ = run(capsys, "kb", "show", str(b))
-    assert "session C" in out and "co-worker@handling-arm" in out
+    # The default robot name is HOST/DEVICE (issue 22).
+    assert "session C" in out and f"co-worker@{socket.gethostname()}/handling-arm" in out
 
 
 BAD_SITES = {

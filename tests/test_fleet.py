@@ -61,6 +61,7 @@ def server() -> Iterator[str]:
 def url(server: str) -> str:
     """The module's database, emptied for each test."""
     with psycopg.connect(server, autocommit=True) as conn:
+        conn.execute("DROP SCHEMA IF EXISTS apprentice CASCADE")
         conn.execute("DROP TABLE IF EXISTS knowledge, provenance, apprentice_meta CASCADE")
         conn.execute("DROP SEQUENCE IF EXISTS kb_seq")
     return server
@@ -178,7 +179,7 @@ def test_migrate_creates_and_reports_the_schema(
     version = postgres.SCHEMA_VERSION
     assert json.loads(capsys.readouterr().out) == {"kb": url, "from": version, "to": version}
     with psycopg.connect(url, autocommit=True) as conn:
-        conn.execute("UPDATE apprentice_meta SET value = 99 WHERE key = 'schema_version'")
+        conn.execute("UPDATE apprentice.meta SET value = 99 WHERE key = 'schema_version'")
     assert main(["kb", "show", url]) == 2
     assert "newer" in capsys.readouterr().err
 

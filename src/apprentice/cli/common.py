@@ -112,6 +112,15 @@ def add_approval_flags(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_robot_flag(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--robot",
+        metavar="NAME",
+        help="this robot's name in the knowledge base's provenance "
+        "(default: HOST/DEVICE, the host name and the site's handling device)",
+    )
+
+
 def add_policy_flags(parser: argparse.ArgumentParser) -> None:
     add_learning_flag(parser)
     add_approval_flags(parser)

@@ -16,6 +16,7 @@ from apprentice.cli.common import (
     TWIN_HELP,
     add_learning_flag,
     add_policy_flags,
+    add_robot_flag,
     policy_fields,
     print_report,
 )
@@ -42,6 +43,7 @@ def register(sub: Any) -> None:
     p.add_argument("--log", help="write one JSON line per step to this file")
     p.add_argument("--journal", help="job journal (SQLite): every step durable; see `resume`")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_robot_flag(p)
     add_policy_flags(p)
     p.set_defaults(func=cmd_simulate)
 
@@ -57,7 +59,13 @@ def register(sub: Any) -> None:
         help="go on with this teacher file instead of the journaled one (e.g. one that "
         "ran out of steps, corrected); kept in the journal",
     )
+    p.add_argument(
+        "--kb",
+        help="the job's knowledge base again, e.g. a postgresql:// URL with the password the "
+        "journal never keeps (or use PGPASSWORD, ~/.pgpass or a service file)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_robot_flag(p)
     p.set_defaults(func=cmd_resume)
 
     p = sub.add_parser("replay", help="re-run sites from a decision log")
@@ -69,6 +77,7 @@ def register(sub: Any) -> None:
     p.add_argument("--resume", action="store_true", help="where the log ends, go on with --teacher")
     p.add_argument("--teacher", help="teacher file for --resume")
     p.add_argument("--json", action="store_true")
+    add_robot_flag(p)
     add_learning_flag(p)
     p.set_defaults(func=cmd_replay)
 
@@ -85,6 +94,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         journal=args.journal,
         log=args.log,
         sensing=args.sensing,
+        robot=args.robot,
         **policy_fields(args),
     )
     result = simulate(options)
@@ -94,8 +104,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_resume(args: argparse.Namespace) -> int:
     from apprentice.jobs.commands import resume
+    from apprentice.jobs.options import check_robot_name
 
-    result = resume(args.journal, teacher=args.teacher)
+    if args.robot is not None:
+        check_robot_name(args.robot)
+    result = resume(args.journal, teacher=args.teacher, kb=args.kb, robot=args.robot)
     print_report(result.report(supervision=True), as_json=args.json)
     return 0
 
@@ -109,6 +122,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         twin=args.twin,
         kb=args.kb,
         cache=args.cache,
+        robot=args.robot,
         **policy_fields(args),
     )
     result = replay(options, args.log, go_on=args.resume)

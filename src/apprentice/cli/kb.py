@@ -14,6 +14,7 @@ from typing import Any
 
 from apprentice.cli.common import SESSION_CHOICES, print_json
 from apprentice.errors import InputError
+from apprentice.errors.secrets import is_url, redact, without_password
 from apprentice.inputs.checks import check_kb_path
 
 
@@ -78,7 +79,7 @@ def cmd_kb_show(args: argparse.Namespace) -> int:
             f"{p['coworker']}@{p['robot']}"
         )
     print(
-        f"{args.kb}: {len({(e['session'], e['sda']) for e in data['entries']})} SDA keys, "
+        f"{redact(args.kb)}: {len({(e['session'], e['sda']) for e in data['entries']})} SDA keys, "
         f"{len(data['entries'])} mappings, {len(data['provenance'])} recorded decisions"
     )
     for session in SESSIONS:
@@ -114,32 +115,35 @@ def cmd_kb_import(args: argparse.Namespace) -> int:
     check_kb_path(args.kb)
     kb = open_kb(args.kb)
     try:
-        merged = kb.merge_from(incoming, source=Path(args.file).name)
+        merged = kb.merge_from(incoming, source=_source_name(args.file))
     finally:
         kb.close()
-    print(f"imported {merged} mappings from {args.file} into {args.kb}")
+    print(f"imported {merged} mappings from {redact(args.file)} into {redact(args.kb)}")
     return 0
 
 
 def cmd_kb_merge(args: argparse.Namespace) -> int:
     from apprentice.knowledge.kb import open_kb, read_knowledge
 
-    sources = [(Path(s).name, read_knowledge(s)) for s in args.sources]
+    sources = [(_source_name(s), read_knowledge(s)) for s in args.sources]
     check_kb_path(args.kb)
     kb = open_kb(args.kb)
     try:
         merged = sum(kb.merge_from(other, source=name) for name, other in sources)
     finally:
         kb.close()
-    print(f"merged {merged} mappings from {len(sources)} knowledge bases into {args.kb}")
+    print(f"merged {merged} mappings from {len(sources)} knowledge bases into {redact(args.kb)}")
     return 0
 
 
-def cmd_kb_migrate(args: argparse.Namespace) -> int:
-    from apprentice.knowledge.kb import is_url
+def _source_name(location: str) -> str:
+    """What provenance names a merged source by: a file's name, a URL without password."""
+    return without_password(location) if is_url(location) else Path(location).name
 
+
+def cmd_kb_migrate(args: argparse.Namespace) -> int:
     if is_url(args.kb):
-        from apprentice.knowledge.postgres import connect, migrate, redact
+        from apprentice.knowledge.postgres import connect, migrate
 
         with connect(args.kb) as conn:
             before, after = migrate(conn)
@@ -169,8 +173,6 @@ def cmd_kb_migrate(args: argparse.Namespace) -> int:
 
 def cmd_kb_sync(args: argparse.Namespace) -> int:
     from apprentice.knowledge.cache import CachedStore
-    from apprentice.knowledge.kb import is_url
-    from apprentice.knowledge.postgres import redact
 
     if not is_url(args.kb):
         raise InputError("expected a postgresql:// URL", field="kb")

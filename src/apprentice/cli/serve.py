@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from apprentice.cli.common import add_policy_flags, policy_fields
+from apprentice.cli.common import add_policy_flags, add_robot_flag, policy_fields
 from apprentice.errors import ApprenticeError
 from apprentice.jobs.options import JobOptions
 
@@ -74,6 +74,7 @@ def register(subparsers: Any) -> None:
         help="take the BIM's target order without asking",
     )
     _add_users_option(serve)
+    add_robot_flag(serve)
     add_policy_flags(serve)
     serve.set_defaults(func=serve_command)
 
@@ -151,6 +152,7 @@ def serve_command(args: argparse.Namespace) -> int:
             kb=args.kb,
             cache=args.cache,
             journal=args.journal,
+            robot=args.robot,
             **policy_fields(args),
         )
     except ApprenticeError as exc:

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from typing import Any, NoReturn
 
 from apprentice.errors import ApprenticeError, InputError
+from apprentice.errors.secrets import redact
 
 __all__ = [
     "DEBUG_ENV",
@@ -71,8 +72,9 @@ def _cut_token(match: re.Match[str]) -> str:
 
 
 def shorten(text: str, limit: int = MAX_LINE) -> str:
-    """One line of at most ``limit`` characters, long quoted values cut in the middle."""
-    line = " ".join(part.strip() for part in str(text).splitlines() if part.strip())
+    """One line of at most ``limit`` characters, long quoted values cut in the middle,
+    database passwords hidden (:func:`apprentice.errors.secrets.redact`)."""
+    line = " ".join(part.strip() for part in redact(str(text)).splitlines() if part.strip())
     line = _QUOTED.sub(_cut_quoted, line)
     line = _LONG_TOKEN.sub(_cut_token, line)
     if len(line) > limit:

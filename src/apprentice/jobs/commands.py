@@ -18,6 +18,7 @@ from typing import Any
 import yaml
 
 from apprentice.errors import InputError
+from apprentice.errors.secrets import is_url
 from apprentice.inputs.checks import check_kb_path, check_output_path
 from apprentice.jobs.options import JobOptions
 from apprentice.jobs.rollback import restore_on_refusal
@@ -86,7 +87,7 @@ def run_simulate(options: JobOptions, sites: Sequence[Site], teacher: Teacher) -
 
     policy, approval = options.proposal_policy(), options.approval_policy()
     kb_path = options.kb
-    created = kb_path is not None and not Path(kb_path).exists()
+    created = _creates(kb_path)
     observers, log = _observers(options.log, sum(len(s.targets) for s in sites))
     try:
         kb = open_kb(kb_path, cache=options.cache)
@@ -105,6 +106,8 @@ def run_simulate(options: JobOptions, sites: Sequence[Site], teacher: Teacher) -
                 twin=options.twin,
                 log=options.log,
                 teacher=options.teacher,
+                cache=options.cache,
+                robot=options.robot,
             ).lock()
             journal.set_meta("policy_flags", json.dumps(options.policy_flags()))
         except BaseException:
@@ -155,9 +158,19 @@ def run_simulate(options: JobOptions, sites: Sequence[Site], teacher: Teacher) -
 
 
 # -- resume -----------------------------------------------------------------------------
-def resume(journal_path: str, *, teacher: str | None = None) -> JobResult:
+def resume(
+    journal_path: str,
+    *,
+    teacher: str | None = None,
+    kb: str | None = None,
+    robot: str | None = None,
+) -> JobResult:
     """Go on with the job of ``journal_path`` after any stop (``teacher`` replaces the
-    journaled teacher file, e.g. one that ran out of steps, corrected)."""
+    journaled teacher file, e.g. one that ran out of steps, corrected).
+
+    ``kb`` names the journaled knowledge base again, e.g. with the password the journal
+    never keeps (it must be the same database); ``robot`` replaces the journaled robot
+    name for the steps still to come."""
     from apprentice.jobs.journal import Journal
     from apprentice.jobs.runner import check_resumable, repair_log, run_journaled_job
     from apprentice.knowledge.kb import open_kb
@@ -179,36 +192,63 @@ def resume(journal_path: str, *, teacher: str | None = None) -> JobResult:
                 raise InputError(f"not valid YAML ({exc})", file=spec.teacher) from None
             loaded = teacher_from_mapping(data, file=spec.teacher or "teacher")
             text = None
-        if spec.kb is not None and not Path(spec.kb).parent.exists():
+        kb_url = _resumed_kb(spec.kb, kb, journal_path)
+        if spec.kb is not None and not is_url(spec.kb) and not Path(spec.kb).parent.exists():
             raise InputError("the job's knowledge base folder is gone", file=spec.kb)
+        if spec.cache is not None and not Path(spec.cache).parent.exists():
+            raise InputError("the job's knowledge base cache folder is gone", file=spec.cache)
         if spec.log is not None:
             repair_log(spec.log, journal.steps(), int(journal.meta("log_offset", 0)))
         if text is not None:  # every input checked: now the journal may change
             assert teacher is not None
             journal.set_meta("teacher", str(Path(teacher).resolve()))
             journal.set_meta("teacher_text", text)
+        if robot is not None:
+            journal.set_meta("robot", robot)
         flags = json.loads(journal.meta("policy_flags", "{}") or "{}")
         options = JobOptions(twin=spec.twin, kb=spec.kb, log=spec.log).with_policy_flags(flags)
         policy, approval = options.proposal_policy(), options.approval_policy()
-        kb = open_kb(spec.kb)
+        knowledge = open_kb(kb_url, cache=spec.cache)
         observers, log = _observers(spec.log, sum(len(s.targets) for s in sites))
         try:
             return run_journaled_job(
                 sites,
                 loaded,
-                kb,
+                knowledge,
                 journal,
                 twin=spec.twin,
                 observers=observers,
                 proposal_policy=policy,
                 approval_policy=approval,
+                robot=robot or spec.robot,
             )
         finally:
             if log is not None:
                 log.close()
-            kb.close()
+            knowledge.close()
     finally:
         journal.close()
+
+
+def _creates(kb: str | None) -> bool:
+    """Whether opening ``kb`` creates a SQLite file (a URL or memory creates none)."""
+    return kb is not None and kb != ":memory:" and not is_url(kb) and not Path(kb).exists()
+
+
+def _resumed_kb(journaled: str | None, given: str | None, journal: str) -> str | None:
+    """The KB location a resumed job opens: the journaled one, or ``given`` (``resume
+    --kb``), which must name the same KB; only its password may be new."""
+    if given is None:
+        return journaled
+    from apprentice.jobs.journal import kb_location
+
+    if journaled is None or kb_location(given) != journaled:
+        raise InputError(
+            f"this job's knowledge base is {journaled or 'in memory'}, not {kb_location(given)}",
+            file=journal,
+            field="kb",
+        )
+    return given
 
 
 # -- replay -----------------------------------------------------------------------------
@@ -232,7 +272,7 @@ def replay(options: JobOptions, log_path: str, *, go_on: bool = False) -> JobRes
             )
         teacher = load_teacher(options.teacher)
     policy = options.proposal_policy()
-    created = options.kb is not None and not Path(options.kb).exists()
+    created = _creates(options.kb)
     kb = open_kb(options.kb, cache=options.cache)
     result = JobResult()
     try:
@@ -247,6 +287,7 @@ def replay(options: JobOptions, log_path: str, *, go_on: bool = False) -> JobRes
                 ids=LogDecisionIds(lines),
                 teacher=teacher,
                 proposal_policy=policy,
+                robot=options.robot,
             )
     finally:
         kb.close()

@@ -29,6 +29,7 @@ from types import MappingProxyType
 from typing import Any
 
 from apprentice.errors import ApprenticeError, InputError
+from apprentice.errors.secrets import is_url, without_password
 from apprentice.sequencing.events import DecisionCancelled, PlanProposed
 from apprentice.sequencing.session import Session, StepRecord
 
@@ -62,6 +63,15 @@ def sha256_of(path: str | Path) -> str:
 
 def _now() -> str:
     return _dt.datetime.now(_dt.UTC).isoformat(timespec="milliseconds")
+
+
+def kb_location(kb: str | Path) -> str:
+    """How a journal keeps a KB location: a ``postgresql://`` URL as given but for its
+    password (libpq finds it again in ``PGPASSWORD``, ``~/.pgpass`` or a service file),
+    a file as an absolute path."""
+    if is_url(kb):
+        return without_password(str(kb))
+    return str(Path(kb).resolve())
 
 
 def record_from_line(line: Mapping[str, Any]) -> StepRecord:
@@ -103,6 +113,10 @@ class JobSpec:
     teacher: str | None
     teacher_text: str | None
     created: str
+    #: The local cache and outbox of a postgresql:// KB (``--cache``), absolute.
+    cache: str | None = None
+    #: The robot's name in provenance (``--robot``; None: the default, host/device).
+    robot: str | None = None
 
 
 class Journal:
@@ -160,6 +174,8 @@ class Journal:
         log: str | None = None,
         teacher: str | None = None,
         job_id: str | None = None,
+        cache: str | None = None,
+        robot: str | None = None,
     ) -> Journal:
         """A new journal for a job. Refuses a file that already holds one."""
         p = Path(path)
@@ -184,7 +200,9 @@ class Journal:
             "version": JOURNAL_VERSION,
             "job_id": job_id or uuid.uuid4().hex[:16],
             "command": command,
-            "kb": None if kb is None else str(Path(kb).resolve()),
+            "kb": None if kb is None else kb_location(kb),
+            "cache": None if cache is None else str(Path(cache).resolve()),
+            "robot": robot,
             "twin": twin,
             "log": None if log is None else str(Path(log).resolve()),
             # The job's lines start here: what the log held before is never rewritten.
@@ -263,6 +281,8 @@ class Journal:
             teacher=m.get("teacher"),
             teacher_text=m.get("teacher_text"),
             created=str(m.get("created", "")),
+            cache=m.get("cache"),
+            robot=m.get("robot"),
         )
 
     def check_sites(self, paths: Sequence[str | Path] | None = None) -> tuple[str, ...]:

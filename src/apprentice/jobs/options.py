@@ -24,7 +24,7 @@ from apprentice.knowledge.policy import ProposalPolicy
 from apprentice.sequencing.approval import ApprovalPolicy
 from apprentice.sequencing.confidence import APPROVAL_MODES, DEFAULT_THRESHOLD
 
-__all__ = ["POLICY_FIELDS", "TWINS", "JobOptions"]
+__all__ = ["POLICY_FIELDS", "TWINS", "JobOptions", "default_robot"]
 
 #: Twin backends a job can run on (``apprentice.twin.make_twin``).
 TWINS: tuple[str, ...] = ("kinematic", "mujoco", "ros2")
@@ -61,7 +61,7 @@ class JobOptions:
     journal: str | None = None
     #: JSON Lines decision log, one line per step.
     log: str | None = None
-    #: The robot's name in provenance (None: the site's device).
+    #: The robot's name in provenance (None: :func:`default_robot`, host and device).
     robot: str | None = None
     #: The MuJoCo twin's pose sensing: ``truth`` or ``markers`` (None: ``$APPRENTICE_SENSING``).
     sensing: str | None = None
@@ -78,6 +78,8 @@ class JobOptions:
             raise InputError(
                 f"unknown approval mode {self.approval!r}", field="approval", valid=APPROVAL_MODES
             )
+        if self.robot is not None:
+            check_robot_name(self.robot)
         if self.twin is not None and self.twin not in TWINS:
             raise InputError(f"unknown twin {self.twin!r}", field="twin", valid=TWINS)
         if self.approval == "ask":
@@ -118,3 +120,26 @@ class JobOptions:
         kept = {k: v for k, v in flags.items() if k in known and k in POLICY_FIELDS}
         kept = {k: v for k, v in kept.items() if v is not None or k == "supervisor"}
         return replace(self, **kept)
+
+
+def check_robot_name(name: str) -> None:
+    """A robot name for provenance: one line of printable text (exit 2 otherwise)."""
+    if not name.strip() or not name.isprintable() or len(name) > 200:
+        raise InputError(
+            f"a robot name is one line of printable text (at most 200 characters), got {name!r}",
+            field="robot",
+        )
+
+
+def default_robot(site: Any, robot: str | None = None) -> str | None:
+    """The robot name a job records: ``robot`` if given, else ``HOST/DEVICE`` (this
+    machine's host name and the site's handling device), so that the robots of a
+    fleet stay apart in provenance and ``kb conflicts --by robot``."""
+    if robot:
+        return robot
+    import socket
+
+    handlers = site.devices_with("Grasp")
+    if not handlers:
+        return None  # the session refuses the site itself
+    return f"{socket.gethostname()}/{handlers[0].name}"

@@ -16,6 +16,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from apprentice.errors import InputError
+from apprentice.errors.secrets import is_url
 
 __all__ = ["restore_on_refusal"]
 
@@ -33,7 +34,7 @@ def restore_on_refusal(kb: str | None, log: str | None = None) -> Iterator[None]
     The caller closes the KB before leaving the body (``finally``), so that SQLite's
     side files are folded back before the bytes are restored.
     """
-    kb_path = Path(kb) if kb is not None and kb != ":memory:" else None
+    kb_path = Path(kb) if kb is not None and kb != ":memory:" and not is_url(kb) else None
     saved: dict[Path, bytes | None] = {}
     if kb_path is not None:
         for path in (kb_path, *(_side(kb_path, s) for s in _SQLITE_SIDE_FILES)):

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any, TextIO
 
 from apprentice.errors import ExecutionFault, InputError
+from apprentice.jobs.options import default_robot
 from apprentice.knowledge.kb import KnowledgeBase
 from apprentice.knowledge.policy import ProposalPolicy
 from apprentice.primitives.registry import Registry
@@ -116,7 +117,7 @@ def run_site(
         proposal_policy=proposal_policy,
         approval_policy=approval_policy,
         rng=random.Random(site.simulation.seed),
-        robot=robot,
+        robot=default_robot(site, robot),
         step_offset=result.steps,
         journal=journal,
     )

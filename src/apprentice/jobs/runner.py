@@ -30,6 +30,7 @@ from apprentice.jobs.journal import (
     record_from_line,
     restore,
 )
+from apprentice.jobs.options import default_robot
 from apprentice.jobs.run import JobResult, check_budget
 from apprentice.knowledge.kb import KnowledgeBase
 from apprentice.knowledge.policy import ProposalPolicy
@@ -203,7 +204,7 @@ def run_journaled_site(
         journal=sink,
         proposal_policy=proposal_policy,
         approval_policy=approval_policy,
-        robot=robot,
+        robot=default_robot(site, robot),
     )
     session.subscribe(sink.observe)
     session.subscribe(result.metrics)
@@ -288,6 +289,7 @@ def replay_sites(
     ids: LogDecisionIds,
     teacher: Teacher | None = None,
     proposal_policy: ProposalPolicy | None = None,
+    robot: str | None = None,
 ) -> None:
     """Re-run ``sites`` answering as the log says; with ``teacher``, go on where it ends."""
     from apprentice.jobs.run import ReplayCoworker
@@ -305,6 +307,7 @@ def replay_sites(
             step_offset=result.steps,
             journal=ids,
             proposal_policy=proposal_policy,
+            robot=default_robot(site, robot),
         )
         session.subscribe(result.metrics)
         attach_policies(session, proposal_policy, None)

@@ -13,7 +13,13 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from apprentice.jobs.journal import Journal, SiteJournal, apply_open_answers, restore
+from apprentice.jobs.journal import (
+    Journal,
+    SiteJournal,
+    apply_open_answers,
+    kb_location,
+    restore,
+)
 from apprentice.sequencing.approval import ApprovalPolicy, AskEveryStep
 from apprentice.sequencing.session import Session
 
@@ -143,7 +149,15 @@ class ServedJournal:
         )
 
 
-def open_served_journal(path: str, sites: list[str], kb: str, twin: str | None) -> ServedJournal:
+def open_served_journal(
+    path: str,
+    sites: list[str],
+    kb: str,
+    twin: str | None,
+    *,
+    cache: str | None = None,
+    robot: str | None = None,
+) -> ServedJournal:
     """The journal of `serve ... --journal PATH`: created, or reopened to restore the job."""
     from pathlib import Path
 
@@ -151,7 +165,9 @@ def open_served_journal(path: str, sites: list[str], kb: str, twin: str | None) 
 
     p = Path(path)
     if not p.exists() or p.stat().st_size == 0:
-        created = Journal.create(p, command="serve", sites=sites, kb=kb, twin=twin)
+        created = Journal.create(
+            p, command="serve", sites=sites, kb=kb, twin=twin, cache=cache, robot=robot
+        )
         return ServedJournal(created.lock())
     journal = Journal.open(p).lock()
     try:
@@ -162,9 +178,9 @@ def open_served_journal(path: str, sites: list[str], kb: str, twin: str | None) 
                 file=str(p),
             )
         journal.check_sites(sites)
-        if spec.kb != str(Path(kb).resolve()):
+        if spec.kb != kb_location(kb):
             raise InputError(
-                f"this job's knowledge base is {spec.kb}, not {Path(kb).resolve()}",
+                f"this job's knowledge base is {spec.kb}, not {kb_location(kb)}",
                 file=str(p),
                 field="kb",
             )

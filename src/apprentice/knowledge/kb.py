@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from apprentice.errors import InputError
+from apprentice.errors.secrets import is_url
 from apprentice.knowledge.base import SESSIONS, Entry, KnowledgeStore, Nearest, Provenance, Row
 from apprentice.knowledge.export_check import EXPORT_FORMAT, EXPORT_VERSION, check_export
 from apprentice.knowledge.memory import MemoryStore
@@ -288,11 +289,6 @@ def _read_sqlite(path: Path) -> KnowledgeBase:
         kb.close()
         raise
     return kb
-
-
-def is_url(location: object) -> bool:
-    """Whether a KB location names a fleet database (``postgresql://...``)."""
-    return isinstance(location, str) and location.startswith(("postgresql://", "postgres://"))
 
 
 def open_kb(path: str | Path | None, *, cache: str | Path | None = None) -> KnowledgeBase:

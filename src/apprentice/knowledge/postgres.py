@@ -6,13 +6,19 @@ already there, and only then is the mapping counted with an UPSERT
 (``count = count + 1`` under the row lock: no lost updates). A replayed or resumed
 decision id counts nothing and returns the current entry, as in every store.
 
-The schema is versioned (``apprentice_meta.schema_version``); :func:`migrate`
-brings a database to :data:`SCHEMA_VERSION` under an advisory lock (``apprentice kb
-migrate URL``). An empty database gets the schema on first open; an older one must
-be migrated explicitly, a newer one is refused.
+Everything lives in the PostgreSQL schema ``apprentice`` (:mod:`.pg_schema`), versioned
+in ``apprentice.meta``; :func:`migrate` brings a database to :data:`SCHEMA_VERSION`
+under an advisory lock (``apprentice kb migrate URL``). An empty database gets the
+schema on first open; an older one must be migrated explicitly, a newer one is refused.
 
-Exact lookups use the primary key; Table 6 uses ``knowledge_by_methods`` (session,
-method set) and computes Eq. 2 from the columns ``n1..n8`` in the same query.
+Exact lookups use the primary key; Table 6's nearest key is a GiST index scan over the
+key's ``cube`` point ordered by ``<#>`` (taxicab: Eq. 2), ties broken as in every store;
+keys of more than 100 pending methods (cube's limit) fall back to the generic scan.
+:meth:`PostgresStore.changes_since` gives a cache what changed since its last pull.
+
+Passwords: a location's password is never printed (:mod:`apprentice.errors.secrets`);
+instead of putting it in the URL, use libpq's ``PGPASSWORD``, ``~/.pgpass`` or a
+service file (``postgresql:///?service=fleet`` with ``~/.pg_service.conf``).
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from collections.abc import Collection, Iterable, Iterator, Sequence
 from typing import Any
 
 from apprentice.errors import ApprenticeError, InputError
+from apprentice.errors.secrets import redact as redact
 from apprentice.knowledge.base import (
     Entry,
     KnowledgeStore,
@@ -31,60 +38,33 @@ from apprentice.knowledge.base import (
     forget_plan,
     taught_by,
 )
+from apprentice.knowledge.pg_schema import (
+    CUBE_DIMENSIONS,
+    SCHEMA_VERSION,
+    instance_of,
+    point_of,
+    schema_version,
+)
+from apprentice.knowledge.pg_schema import migrate as migrate
 from apprentice.scene.sda import MAX_INDEXED_METHODS, pending_numbers
-
-SCHEMA_VERSION = 2
-URL_PREFIXES = ("postgresql://", "postgres://")
 
 _N = [f"n{i}" for i in range(1, MAX_INDEXED_METHODS + 1)]
 _N_COLUMNS = ", ".join(_N)
 
-#: version -> statements that bring a database from version - 1 to version.
-MIGRATIONS: dict[int, tuple[str, ...]] = {
-    1: (
-        "CREATE SEQUENCE IF NOT EXISTS kb_seq",
-        f"""CREATE TABLE IF NOT EXISTS knowledge (
-            session text NOT NULL,
-            sda text NOT NULL,
-            action text NOT NULL,
-            methods text NOT NULL DEFAULT '',
-            {", ".join(f"{n} integer" for n in _N)},
-            count bigint NOT NULL CHECK (count > 0),
-            last_seq bigint NOT NULL,
-            PRIMARY KEY (session, sda, action))""",
-        "CREATE INDEX IF NOT EXISTS knowledge_by_methods ON knowledge (session, methods) "
-        "WHERE methods <> ''",
-        """CREATE TABLE IF NOT EXISTS provenance (
-            id bigserial PRIMARY KEY,
-            session text NOT NULL, sda text NOT NULL, action text NOT NULL,
-            robot text NOT NULL, coworker text NOT NULL, decided_by text NOT NULL,
-            outcome text NOT NULL, time text NOT NULL, source text NOT NULL,
-            decision_id text NOT NULL DEFAULT '',
-            site text NOT NULL DEFAULT '',
-            recorded_at timestamptz NOT NULL DEFAULT now())""",
-        # A decision id is counted once across the whole fleet.
-        "CREATE UNIQUE INDEX IF NOT EXISTS provenance_by_decision ON provenance (decision_id) "
-        "WHERE decision_id <> ''",
-        "CREATE INDEX IF NOT EXISTS provenance_by_key ON provenance (session, sda)",
-    ),
-    # The cell context a decision was taken in (sequencing/cell_context.py).
-    2: ("ALTER TABLE provenance ADD COLUMN IF NOT EXISTS cell text NOT NULL DEFAULT ''",),
-}
-
-_LOCK = 0x61707072  # advisory lock key for migrations ("appr")
-
 _RECORD = f"""
 WITH p AS (
-    INSERT INTO provenance (session, sda, action, robot, coworker, decided_by, outcome,
+    INSERT INTO apprentice.provenance (session, sda, action, robot, coworker, decided_by, outcome,
                             time, source, decision_id, site, cell)
     VALUES (%(session)s, %(sda)s, %(action)s, %(robot)s, %(coworker)s, %(decided_by)s,
             %(outcome)s, %(time)s, %(source)s, %(decision_id)s, %(site)s, %(cell)s)
     ON CONFLICT (decision_id) WHERE decision_id <> '' DO NOTHING
     RETURNING 1
 ), k AS (
-    INSERT INTO knowledge (session, sda, action, methods, {_N_COLUMNS}, count, last_seq)
+    INSERT INTO apprentice.knowledge (session, sda, action, methods, {_N_COLUMNS}, point,
+                                      count, last_seq)
     SELECT %(session)s, %(sda)s, %(action)s, %(methods)s,
-           {", ".join(f"%({n})s::integer" for n in _N)}, 1, nextval('kb_seq') FROM p
+           {", ".join(f"%({n})s::integer" for n in _N)}, cube(%(point)s::float8[]), 1,
+           nextval('apprentice.kb_seq') FROM p
     ON CONFLICT (session, sda, action) DO UPDATE
         SET count = knowledge.count + 1,
             last_seq = GREATEST(knowledge.last_seq, excluded.last_seq)
@@ -92,20 +72,21 @@ WITH p AS (
 )
 SELECT count, last_seq FROM k
 UNION ALL
-SELECT count, last_seq FROM knowledge
+SELECT count, last_seq FROM apprentice.knowledge
     WHERE session = %(session)s AND sda = %(sda)s AND action = %(action)s
       AND NOT EXISTS (SELECT 1 FROM p)
 """
 
 _UPSERT_ADD = (
-    f"INSERT INTO knowledge (session, sda, action, methods, {_N_COLUMNS}, count, last_seq) "
-    f"VALUES (%s, %s, %s, %s, {', '.join('%s' for _ in _N)}, %s, %s) "
+    f"INSERT INTO apprentice.knowledge (session, sda, action, methods, {_N_COLUMNS}, point, "
+    "count, last_seq) "
+    f"VALUES (%s, %s, %s, %s, {', '.join('%s' for _ in _N)}, cube(%s::float8[]), %s, %s) "
     "ON CONFLICT (session, sda, action) DO UPDATE SET count = knowledge.count + excluded.count, "
     "last_seq = GREATEST(knowledge.last_seq, excluded.last_seq)"
 )
 _INSERT_PROVENANCE = (
-    "INSERT INTO provenance (session, sda, action, robot, coworker, decided_by, outcome, "
-    "time, source, decision_id, site, cell) "
+    "INSERT INTO apprentice.provenance (session, sda, action, robot, coworker, decided_by, "
+    "outcome, time, source, decision_id, site, cell) "
     "VALUES (%s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s) "
     "ON CONFLICT (decision_id) WHERE decision_id <> '' DO NOTHING"
 )
@@ -131,24 +112,19 @@ def _record_params(
         "cell": p.cell,
     }
     params.update(zip(_N, numbers(methods, sda), strict=True))
+    params["point"] = point_of(methods, sda)
+    for name, value in params.items():
+        if isinstance(value, str) and "\x00" in value:
+            raise InputError(
+                "PostgreSQL cannot store text with a NUL character (\\x00)",
+                component=f"{session} {sda[:40]}",
+                field=name,
+            )
     return params
 
 
 class KnowledgeUnavailable(ApprenticeError):
     """The fleet database cannot be reached (or answered with a connection error)."""
-
-
-def is_url(location: object) -> bool:
-    return isinstance(location, str) and location.startswith(URL_PREFIXES)
-
-
-def redact(url: str) -> str:
-    """The URL without a password, for messages."""
-    head, sep, tail = url.partition("@")
-    if not sep or ":" not in head.split("//", 1)[-1]:
-        return url
-    scheme, _, user = head.partition("//")
-    return f"{scheme}//{user.split(':', 1)[0]}:***@{tail}"
 
 
 def numbers(methods: str, sda: str) -> tuple[int | None, ...]:
@@ -188,39 +164,6 @@ def _psycopg() -> Any:
     return psycopg
 
 
-def schema_version(conn: Any) -> int:
-    """The schema version of a database (0: no apprentice schema yet)."""
-    row = conn.execute("SELECT to_regclass('apprentice_meta') IS NOT NULL").fetchone()
-    if not row[0]:
-        return 0
-    row = conn.execute("SELECT value FROM apprentice_meta WHERE key = 'schema_version'").fetchone()
-    return int(row[0]) if row else 0
-
-
-def migrate(conn: Any, *, target: int = SCHEMA_VERSION) -> tuple[int, int]:
-    """Bring the database to ``target`` in one transaction; returns (from, to)."""
-    with conn.transaction():
-        conn.execute("SELECT pg_advisory_xact_lock(%s)", (_LOCK,))
-        conn.execute(
-            "CREATE TABLE IF NOT EXISTS apprentice_meta (key text PRIMARY KEY, value bigint)"
-        )
-        before = schema_version(conn)
-        if before > target:
-            raise InputError(
-                f"database schema version {before} is newer than this apprentice ({target})",
-                field="schema_version",
-            )
-        for version in range(before + 1, target + 1):
-            for statement in MIGRATIONS[version]:
-                conn.execute(statement)
-        conn.execute(
-            "INSERT INTO apprentice_meta VALUES ('schema_version', %s) "
-            "ON CONFLICT (key) DO UPDATE SET value = excluded.value",
-            (target,),
-        )
-    return before, target
-
-
 def connect(url: str, *, timeout: float = 5.0) -> Any:
     """One autocommit connection (migrations, admin commands, tests)."""
     psycopg = _psycopg()
@@ -231,7 +174,7 @@ def connect(url: str, *, timeout: float = 5.0) -> Any:
 
 
 def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip()
+    text = redact(str(exc)).strip()
     return text.splitlines()[0] if text else type(exc).__name__
 
 
@@ -245,6 +188,7 @@ class PostgresStore(KnowledgeStore):
         from psycopg_pool import ConnectionPool
 
         self.url = url
+        self._psycopg = psycopg
         from psycopg_pool import PoolTimeout as _PoolTimeout
 
         #: what a lost or unreachable database raises (reported as KnowledgeUnavailable)
@@ -302,7 +246,8 @@ class PostgresStore(KnowledgeStore):
     # -- reads ------------------------------------------------------------------
     def entries(self, session: str, sda: str) -> Sequence[Entry]:
         rows = self._run(
-            "SELECT action, count, last_seq FROM knowledge WHERE session = %s AND sda = %s",
+            "SELECT action, count, last_seq FROM apprentice.knowledge "
+            "WHERE session = %s AND sda = %s",
             (session, sda),
         )
         return [Entry(a, int(c), int(s)) for a, c, s in rows]
@@ -310,7 +255,7 @@ class PostgresStore(KnowledgeStore):
     def candidates(self, session: str, methods: str) -> Sequence[tuple[str, Sequence[Entry]]]:
         grouped: dict[str, list[Entry]] = {}
         for sda, action, count, seq in self._run(
-            "SELECT sda, action, count, last_seq FROM knowledge "
+            "SELECT sda, action, count, last_seq FROM apprentice.knowledge "
             "WHERE session = %s AND methods = %s AND methods <> '' ORDER BY sda",
             (session, methods),
         ):
@@ -327,47 +272,122 @@ class PostgresStore(KnowledgeStore):
     ) -> Nearest | None:
         if not options or not methods:
             return None
-        if len(wanted) > MAX_INDEXED_METHODS:
+        if not wanted or len(wanted) > CUBE_DIMENSIONS:
+            # No cube point (cube holds at most 100 dimensions): the generic scan.
             return super().nearest(session, methods, exclude, wanted, options)
-        distance = " + ".join(f"abs(n{i + 1} - %s)" for i in range(len(wanted))) or "0"
-        # One row per (key, action): ordering by (D, -count, -recency, key) puts the best
-        # action of the nearest key first (Table 6).
-        rows = self._run(
-            f"SELECT sda, action, count, last_seq, {distance} AS d FROM ("
-            "  SELECT * FROM knowledge WHERE session = %s AND methods = %s AND methods <> '' "
-            "  AND sda <> %s AND action = ANY(%s)) AS c "
-            'ORDER BY d, count DESC, last_seq DESC, sda COLLATE "C" LIMIT 1',
-            (*wanted, session, methods, exclude, list(options)),
-        )
-        if not rows:
-            return None
-        sda, action, count, seq, d = rows[0]
+        wanted_point = [float(v) for v in wanted]
+        actions = sorted(set(options))
+        # The GiST index (session, methods, point) yields rows nearest first by <#>
+        # (taxicab, Eq. 2). Of the first ``limit`` rows, those at the least D are
+        # ordered by Table 6's ties (higher count, more recent, smaller key); if all of
+        # them are at that D, more might be: ask again for twice as many.
+        limit = 32
+        while True:
+            rows = self._run(
+                "SELECT sda, action, count, last_seq, point <#> cube(%(p)s::float8[]) "
+                "FROM apprentice.knowledge "
+                "WHERE session = %(s)s AND methods = %(m)s AND point IS NOT NULL "
+                "AND sda <> %(x)s AND action = ANY(%(a)s) "
+                "ORDER BY point <#> cube(%(p)s::float8[]) LIMIT %(n)s",
+                {
+                    "p": wanted_point,
+                    "s": session,
+                    "m": methods,
+                    "x": exclude,
+                    "a": actions,
+                    "n": limit,
+                },
+            )
+            if not rows:
+                return None
+            least = rows[0][4]
+            ties = [r for r in rows if r[4] <= least + 0.5]
+            if len(ties) < len(rows) or len(rows) < limit:
+                break
+            limit *= 4
+        best = min(ties, key=lambda r: (-r[2], -r[3], r[0].encode()))
+        sda, action, count, seq, d = best
+        # How many keys were candidates: keys with at least one of the options learned,
+        # from the trigger-kept key sets (not a count over the group).
         keys = self._run(
-            "SELECT count(DISTINCT sda) FROM knowledge WHERE session = %s AND methods = %s "
-            "AND methods <> '' AND sda <> %s AND action = ANY(%s)",
-            (session, methods, exclude, list(options)),
+            "SELECT coalesce(sum(keys), 0) - (SELECT count(*) FROM ("
+            "  SELECT 1 FROM apprentice.knowledge WHERE session = %s AND sda = %s "
+            "  AND methods = %s AND action = ANY(%s) LIMIT 1) AS x) "
+            "FROM apprentice.keysets WHERE session = %s AND methods = %s AND actions && %s",
+            (session, exclude, methods, actions, session, methods, actions),
             fetch="one",
         )[0]
-        return Nearest(sda, Entry(action, int(count), int(seq)), int(d), int(keys))
+        return Nearest(sda, Entry(action, int(count), int(seq)), round(d), int(keys))
+
+    def changes_since(
+        self, xmin: int | None
+    ) -> tuple[int, int, list[Row], list[tuple[str, str, str]]]:
+        """What changed since a cache's last pull: (instance, snapshot xmin, rows changed,
+        mappings removed). ``xmin`` None: everything (rows only).
+
+        One repeatable-read transaction: every transaction not committed as of its
+        snapshot has an id at or above the returned xmin, so the next pull from it
+        misses nothing (it may see a row twice, which is harmless: rows are absolute).
+        """
+        try:
+            with self._pool.connection() as conn:
+                conn.isolation_level = self._psycopg.IsolationLevel.REPEATABLE_READ
+                try:
+                    with conn.transaction():
+                        snapshot = conn.execute(
+                            "SELECT pg_snapshot_xmin(pg_current_snapshot())::text::bigint"
+                        ).fetchone()
+                        assert snapshot is not None
+                        top = snapshot[0]
+                        instance = instance_of(conn)
+                        where = "" if xmin is None else " WHERE tx >= %s::text::xid8"
+                        args = () if xmin is None else (str(xmin),)
+                        rows = [
+                            Row(a, b, c, d, int(e), int(f))
+                            for a, b, c, d, e, f in conn.execute(
+                                "SELECT session, sda, methods, action, count, last_seq "
+                                "FROM apprentice.knowledge" + where,
+                                args,
+                            )
+                        ]
+                        removed: list[tuple[str, str, str]] = []
+                        if xmin is not None:
+                            removed = [
+                                (str(a), str(b), str(c))
+                                for a, b, c in conn.execute(
+                                    "SELECT session, sda, action FROM apprentice.removed" + where,
+                                    args,
+                                )
+                            ]
+                finally:
+                    conn.isolation_level = None
+        except self._errors as exc:
+            raise KnowledgeUnavailable(
+                f"lost the connection to {redact(self.url)}: {_first_line(exc)}"
+            ) from None
+        return int(instance), int(top), rows, removed
 
     def has_decision(self, decision_id: str) -> bool:
         if not decision_id:
             return False
         row = self._run(
-            "SELECT 1 FROM provenance WHERE decision_id = %s LIMIT 1", (decision_id,), fetch="one"
+            "SELECT 1 FROM apprentice.provenance WHERE decision_id = %s LIMIT 1",
+            (decision_id,),
+            fetch="one",
         )
         return row is not None
 
     def rows(self) -> Iterator[Row]:
         for session, sda, methods, action, count, seq in self._run(
-            "SELECT session, sda, methods, action, count, last_seq FROM knowledge ORDER BY last_seq"
+            "SELECT session, sda, methods, action, count, last_seq FROM apprentice.knowledge "
+            "ORDER BY last_seq"
         ):
             yield Row(session, sda, methods, action, int(count), int(seq))
 
     def provenance(self) -> Iterator[Provenance]:
         for row in self._run(
             "SELECT session, sda, action, robot, coworker, decided_by, outcome, time, source, "
-            "decision_id, site, cell FROM provenance ORDER BY id"
+            "decision_id, site, cell FROM apprentice.provenance ORDER BY id"
         ):
             yield Provenance(*row)
 
@@ -377,14 +397,15 @@ class PostgresStore(KnowledgeStore):
         return [
             (s, k, w, a, int(n), int(last))
             for s, k, w, a, n, last in self._run(
-                f"SELECT session, sda, {column}, action, count(*), max(id) FROM provenance "
-                "WHERE outcome <> 'correction' GROUP BY session, sda, 3, action"
+                f"SELECT session, sda, {column}, action, count(*), max(id) "
+                "FROM apprentice.provenance WHERE outcome <> 'correction' "
+                "GROUP BY session, sda, 3, action"
             )
         ]
 
     def size(self) -> int:
         row = self._run(
-            "SELECT count(*) FROM (SELECT 1 FROM knowledge GROUP BY session, sda) AS k",
+            "SELECT count(*) FROM (SELECT 1 FROM apprentice.knowledge GROUP BY session, sda) AS k",
             fetch="one",
         )
         return int(row[0])
@@ -425,11 +446,11 @@ class PostgresStore(KnowledgeStore):
         try:
             with self._pool.connection() as conn, conn.transaction():
                 # Reserve a block of sequence numbers: imported knowledge is newer.
-                row = conn.execute("SELECT nextval('kb_seq')").fetchone()
+                row = conn.execute("SELECT nextval('apprentice.kb_seq')").fetchone()
                 assert row is not None
                 base = int(row[0])
                 if span:
-                    conn.execute("SELECT setval('kb_seq', %s)", (int(base) + span,))
+                    conn.execute("SELECT setval('apprentice.kb_seq', %s)", (int(base) + span,))
                 with conn.cursor() as cur:
                     cur.executemany(
                         _UPSERT_ADD,
@@ -440,6 +461,7 @@ class PostgresStore(KnowledgeStore):
                                 r.action,
                                 r.methods,
                                 *numbers(r.methods, r.sda),
+                                point_of(r.methods, r.sda),
                                 r.count,
                                 int(base) + r.last_seq,
                             )
@@ -470,7 +492,7 @@ class PostgresStore(KnowledgeStore):
             entries = [
                 Entry(a, int(c), int(s))
                 for a, c, s in conn.execute(
-                    "SELECT action, count, last_seq FROM knowledge "
+                    "SELECT action, count, last_seq FROM apprentice.knowledge "
                     "WHERE session = %s AND sda = %s FOR UPDATE",
                     (session, sda),
                 )
@@ -480,20 +502,21 @@ class PostgresStore(KnowledgeStore):
                 taught = taught_by(
                     (str(a), str(o), str(src))
                     for a, o, src in conn.execute(
-                        "SELECT action, outcome, source FROM provenance WHERE session = %s "
-                        "AND sda = %s AND coworker = %s",
+                        "SELECT action, outcome, source FROM apprentice.provenance "
+                        "WHERE session = %s AND sda = %s AND coworker = %s",
                         (session, sda, coworker),
                     )
                 )
             plan = forget_plan(entries, taught, action)
             for name, n in plan.items():
                 conn.execute(
-                    "DELETE FROM knowledge WHERE session = %s AND sda = %s AND action = %s "
+                    "DELETE FROM apprentice.knowledge "
+                    "WHERE session = %s AND sda = %s AND action = %s "
                     "AND count <= %s",
                     (session, sda, name, n),
                 )
                 conn.execute(
-                    "UPDATE knowledge SET count = count - %s "
+                    "UPDATE apprentice.knowledge SET count = count - %s "
                     "WHERE session = %s AND sda = %s AND action = %s",
                     (n, session, sda, name),
                 )

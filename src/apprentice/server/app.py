@@ -79,6 +79,7 @@ def create_app(
     journal: ServedJournal | None = None,
     proposal_policy: Any = None,
     approval_policy: ApprovalPolicy | None = None,
+    robot: str | None = None,
 ) -> FastAPI:
     """The operator app for ``sites`` (run one after another) on ``kb``.
 
@@ -95,6 +96,7 @@ def create_app(
         journal=journal,
         proposal_policy=proposal_policy,
         approval_policy=approval_policy,
+        robot=robot,
     )
     hub = Hub()
     origins = None if allowed_origins is None else {o.rstrip("/").lower() for o in allowed_origins}

@@ -18,6 +18,7 @@ from collections.abc import Callable, Sequence
 from typing import Any, Literal
 
 from apprentice.errors import ConflictError, InvalidChoiceError, PlanningError
+from apprentice.jobs.options import default_robot
 from apprentice.jobs.serving import ServedJournal
 from apprentice.knowledge.kb import KnowledgeBase
 from apprentice.primitives.base import Action
@@ -91,9 +92,11 @@ class Job(JobControls, JobViews):
         journal: ServedJournal | None = None,
         proposal_policy: Any = None,
         approval_policy: ApprovalPolicy | None = None,
+        robot: str | None = None,
     ) -> None:
         if not sites:
             raise ValueError("serve needs at least one site")
+        self.robot = robot  # provenance's robot (None: host/device, jobs.options)
         self.journal = journal  # serve --journal: durable steps, restored on a restart
         self.proposal_policy = proposal_policy  # `serve --learning` (None: the paper's)
         self.sites = list(sites)
@@ -202,6 +205,7 @@ class Job(JobControls, JobViews):
                     step_offset=steps,
                     journal=journal,
                     proposal_policy=self.proposal_policy,
+                    robot=default_robot(site, self.robot),
                 )
                 for policy in (self.proposal_policy, self.policy):
                     attach = getattr(policy, "attach", None)

@@ -51,6 +51,7 @@ def serve(
         return _error(
             f"the operator app needs the server extra: pip install 'apprentice[server]' ({exc})"
         )
+    from apprentice.errors.secrets import redact
     from apprentice.inputs.checks import check_kb_path
     from apprentice.knowledge.kb import open_kb
     from apprentice.server.users import UserStore
@@ -69,7 +70,14 @@ def serve(
         if options.journal:
             from apprentice.jobs.serving import open_served_journal
 
-            journal = open_served_journal(options.journal, list(options.sites), options.kb, twin)
+            journal = open_served_journal(
+                options.journal,
+                list(options.sites),
+                options.kb,
+                twin,
+                cache=options.cache,
+                robot=options.robot,
+            )
         learning, approval = options.proposal_policy(), options.approval_policy()
         kb = open_kb(options.kb, cache=options.cache)
     except ApprenticeError as exc:
@@ -97,12 +105,13 @@ def serve(
             journal=journal,
             proposal_policy=learning,
             approval_policy=approval,
+            robot=options.robot or (journal.journal.spec.robot if journal is not None else None),
         )
     except ApprenticeError as exc:
         return _error(exc)
     print(
         f"apprentice: operator app on http://{host}:{port}/ "
-        f"({len(sites)} site(s), knowledge base {options.kb})",
+        f"({len(sites)} site(s), knowledge base {redact(options.kb or '')})",
         file=sys.stderr,
     )
     try:
