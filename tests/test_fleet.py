@@ -344,10 +344,16 @@ def test_offline_robot_keeps_working_and_syncs_exactly_once(url: str, tmp_path: 
         fleet = open_kb(url)
         assert fleet.count("M", "MT=1", "Grasp") == 1
         proxy.restore()
-        # The next decision finds the database again and pushes the outbox first.
+        # The next decision is queued at once while a background thread reaches for the
+        # database (the decision loop never waits for it) ...
         kb.record("M", "MT=1", "Grasp", decision_id="d3")
+        relay = kb.store._trying
+        assert relay is not None
+        relay.join(10)
+        # ... and the one after pushes the outbox first.
+        kb.record("M", "MT=1", "Grasp", decision_id="d4")
         assert kb.store.online and kb.store.pending() == 0
-        assert fleet.count("M", "MT=1", "Grasp") == 3
+        assert fleet.count("M", "MT=1", "Grasp") == 4
         assert fleet.count("M", "RR=1", "Withdraw") == 1
         kb.close()
         # A crash after the push but before the outbox was emptied re-sends: no effect.
@@ -361,8 +367,8 @@ def test_offline_robot_keeps_working_and_syncs_exactly_once(url: str, tmp_path: 
         db.commit()
         db.close()
         assert main(["kb", "sync", url, "--cache", str(cache), "--json"]) == 0
-        assert fleet.count("M", "MT=1", "Grasp") == 3
-        assert len(list(fleet.store.provenance())) == 4
+        assert fleet.count("M", "MT=1", "Grasp") == 4
+        assert len(list(fleet.store.provenance())) == 5
         fleet.close()
     finally:
         proxy.close()

@@ -11,15 +11,23 @@
   reached the decision is counted in the cache and queued in its ``outbox`` table,
   both in one SQLite transaction; a decision without an id gets one, so that the
   push is idempotent.
-* **Sync**: while offline the store retries at most every ``retry_s`` seconds on the
-  next write; ``apprentice kb sync URL --cache FILE`` pushes at once. A push sends
-  the outbox in order in one PostgreSQL transaction, then deletes what was sent:
-  a crash between the two re-sends decisions the database already has, and their
-  decision ids make it count them nothing (exactly once).
+* **Sync**: while offline, a background thread tries to reach the database at most
+  every ``retry_s`` seconds (the decision loop never waits for a dead or black-holed
+  database); once it answers, the next write pushes the outbox.
+  ``apprentice kb sync URL --cache FILE`` pushes at once. A push sends the outbox in
+  order in one PostgreSQL transaction, then deletes what was sent: a crash between
+  the two re-sends decisions the database already has, and their decision ids make
+  it count them nothing (exactly once).
+* **Incremental refresh**: a refresh pulls only the mappings changed (or removed)
+  since the snapshot of the cache's last pull (:meth:`PostgresStore.changes_since`;
+  the cache keeps the database's instance number and that snapshot's xmin in its
+  ``meta`` table). An online robot refreshes after a write at most every
+  ``refresh_s`` seconds, so it sees other robots' new knowledge within about that.
 """
 
 from __future__ import annotations
 
+import threading
 import time as _time
 import uuid
 from collections.abc import Collection, Iterable, Iterator, Sequence
@@ -41,8 +49,14 @@ class CachedStore(KnowledgeStore):
         retry_s: float = 5.0,
         warn: bool = True,
         connect: bool = True,
+        refresh_s: float = 1.0,
     ) -> None:
         self.url = url
+        self.refresh_s = refresh_s
+        self._last_pull = 0.0
+        #: a database the background thread reached while we were offline
+        self._reached: PostgresStore | None = None
+        self._trying: threading.Thread | None = None
         self.local = SQLiteStore(cache)
         self.remote: PostgresStore | None = None
         self.timeout = timeout
@@ -113,20 +127,57 @@ class CachedStore(KnowledgeStore):
             # Acknowledged by PostgreSQL: only now leave the outbox.
             if queued:
                 db.execute("DELETE FROM outbox WHERE id <= ?", (queued[-1][0],))
-            self.local.replace_all(self.remote.rows())
+            self.pull()
         except KnowledgeUnavailable as exc:
             self._offline(str(exc))
             raise
         self.last_error = ""
         return len(queued)
 
-    def _remote(self) -> PostgresStore | None:
-        """The database if reachable (retrying now and then while offline)."""
-        if self.remote is None and _time.monotonic() >= self._next_try:
+    def pull(self) -> int:
+        """Refresh the cache from the database: only what changed since the last pull
+        (everything the first time, or from another database). Returns rows pulled."""
+        assert self.remote is not None
+        local = self.local
+        instance, xmin = local.meta_value("fleet_instance"), local.meta_value("fleet_xmin")
+        since = xmin if instance is not None and xmin is not None else None
+        got, top, rows, removed = self.remote.changes_since(since)
+        if since is not None and got != instance:  # another database: start again
+            got, top, rows, removed = self.remote.changes_since(None)
+            since = None
+        if since is None:
+            local.replace_all(rows)
+        elif rows or removed:
+            local.apply_changes(rows, removed)
+        local.set_meta_values({"fleet_instance": got, "fleet_xmin": top})
+        self._last_pull = _time.monotonic()
+        return len(rows)
+
+    def _try_in_background(self) -> None:
+        """While offline: reach for the database off the decision loop."""
+
+        def attempt() -> None:
             try:
-                self.sync()
+                self._reached = PostgresStore(self.url, timeout=self.timeout, pool_size=2)
             except KnowledgeUnavailable:
-                return None
+                self._next_try = _time.monotonic() + self.retry_s
+
+        if self._trying is None or not self._trying.is_alive():
+            self._next_try = float("inf")  # until this attempt has answered
+            self._trying = threading.Thread(target=attempt, name="kb-relay", daemon=True)
+            self._trying.start()
+
+    def _remote(self) -> PostgresStore | None:
+        """The database if reachable (reached for in the background while offline)."""
+        if self.remote is None:
+            if self._reached is not None:
+                self.remote, self._reached = self._reached, None
+                try:
+                    self.sync()
+                except KnowledgeUnavailable:
+                    return None
+            elif _time.monotonic() >= self._next_try:
+                self._try_in_background()
         return self.remote
 
     # -- reads: the local cache ----------------------------------------------
@@ -186,9 +237,15 @@ class CachedStore(KnowledgeStore):
             else:
                 self.local.record_local(session, sda, methods, action, provenance)
                 # The fleet's count (other robots included) is the one to show.
-                return self.local._cache.set_entry(
+                shown = self.local._cache.set_entry(
                     session, sda, methods, action, entry.count, entry.last_seq
                 )
+                if _time.monotonic() - self._last_pull >= self.refresh_s:
+                    try:
+                        self.pull()
+                    except KnowledgeUnavailable as exc:
+                        self._offline(str(exc))
+                return shown
         if not provenance.decision_id:
             provenance = replace(provenance, decision_id=f"offline:{uuid.uuid4()}")
         return self.local.record_local(session, sda, methods, action, provenance, outbox=True)
@@ -200,10 +257,12 @@ class CachedStore(KnowledgeStore):
                 f"cannot merge into {redact(self.url)} while it is unreachable ({self.last_error})"
             )
         merged = remote.merge(rows, provenance)
-        self.local.replace_all(remote.rows())
+        self.pull()
         return merged
 
     def close(self) -> None:
+        if self.remote is None and self._reached is not None:
+            self.remote, self._reached = self._reached, None
         if self.remote is not None:
             if self.pending():
                 try:

@@ -152,6 +152,14 @@ _UPSERT_ADD = (
 )
 
 
+#: Sets a mapping's count and sequence (absolute: what the fleet database holds).
+_UPSERT_SET = (
+    f"INSERT INTO knowledge (session, sda, action, methods, {_N_COLUMNS}, count, last_seq) "
+    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) ON CONFLICT (session, sda, action) "
+    "DO UPDATE SET count = excluded.count, last_seq = excluded.last_seq"
+)
+
+
 def _change_counter(header: bytes) -> int:
     """iChange of a WAL-index header: a u32 at offset 8, in native byte order."""
     return int.from_bytes(header[8:12], sys.byteorder)
@@ -595,6 +603,48 @@ class SQLiteStore(KnowledgeStore):
             db.execute("ROLLBACK")
             raise
         self._reload()
+
+    def apply_changes(self, rows: Iterable[Row], removed: Iterable[tuple[str, str, str]]) -> None:
+        """Set these mappings (absolute counts, a fleet cache's incremental pull) and drop
+        the ``removed`` (session, sda, action) ones; provenance and the outbox are kept."""
+        db = self._db
+        incoming = list(rows)
+        gone = list(removed)
+        top = max((r.last_seq for r in incoming), default=0)
+        db.execute("BEGIN IMMEDIATE")
+        try:
+            db.executemany(
+                "DELETE FROM knowledge WHERE session = ? AND sda = ? AND action = ?", gone
+            )
+            db.executemany(
+                _UPSERT_SET,
+                [_row_values(r, r.last_seq) for r in incoming],
+            )
+            db.execute("UPDATE meta SET value=max(value, ?) WHERE key='seq'", (top,))
+            self._bump_epoch()
+            (epoch,) = db.execute("SELECT value FROM meta WHERE key='epoch'").fetchone()
+            db.execute("COMMIT")
+        except BaseException:
+            db.execute("ROLLBACK")
+            raise
+        # Our own cache takes the same changes (no reload of a million keys).
+        cache = self._fresh()
+        for session, sda, action in gone:
+            methods = cache._methods.get((session, sda), "")
+            cache.set_entry(session, sda, methods, action, 0, 0)
+        for r in incoming:
+            cache.set_entry(r.session, r.sda, r.methods, r.action, r.count, r.last_seq)
+        self._epoch = epoch
+
+    def meta_value(self, key: str) -> int | None:
+        row = self._db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
+        return None if row is None else int(row[0])
+
+    def set_meta_values(self, values: dict[str, int]) -> None:
+        self._db.executemany(
+            "INSERT INTO meta VALUES (?, ?) ON CONFLICT (key) DO UPDATE SET value=excluded.value",
+            list(values.items()),
+        )
 
     def bulk_load(self, rows: Iterable[Row]) -> None:
         """Fast load for benchmarks and generators: one transaction, no provenance."""
