@@ -15,8 +15,14 @@ Every robot starts together and repeats the jobs until it has made ``--decisions
 Printed: robots, decisions (acknowledged, all robots), decisions_per_s (wall clock
 from the common start to the last robot's end), lost (acknowledged decisions whose
 id is not in the database, plus any difference between the summed counts and the
-provenance lines), p99_ms (one decision: lookup + record). The machine is shared
-(2 cores, other jobs): the load average is printed on stderr.
+provenance lines), p99_ms (one decision: lookup + record), killed (``--kill`` robots
+are sent SIGKILL mid-run; their acknowledged decisions, written to a file as each is
+acknowledged, count in ``lost``). Then ``fuzzy``: ``--fuzzy-keys`` transit keys are
+bulk-loaded (COPY, the key-set tables filled set-based) and Table 6's nearest-key
+query (the cube GiST index) is timed on random keys, p50/p99; and ``sync``: a cache
+of that database pulls 1,000 new mappings incrementally (``incremental_s``), against
+its first, full pull in the same run (``full_s``). The machine is shared (2 cores,
+other jobs): the load average is printed on stderr.
 """
 
 from __future__ import annotations
@@ -24,6 +30,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import random
+import signal
 import subprocess
 import sys
 import tempfile
@@ -65,6 +73,7 @@ def recorded_jobs() -> list[list[dict[str, Any]]]:
 
 
 def worker(url: str, robot: str, decisions: int, jobs_file: str, cache: bool) -> None:
+    acks = open(f"{jobs_file}.{robot}.acks", "w")  # noqa: SIM115 - survives a SIGKILL
     from apprentice.knowledge.cache import CachedStore
     from apprentice.knowledge.kb import KnowledgeBase
     from apprentice.knowledge.postgres import PostgresStore
@@ -112,6 +121,8 @@ def worker(url: str, robot: str, decisions: int, jobs_file: str, cache: bool) ->
             )
             latencies.append(clock() - t0)
             acknowledged.append(decision_id)
+            acks.write(decision_id + "\n")
+            acks.flush()
             n += 1
         round_ += 1
     elapsed = clock() - start
@@ -139,12 +150,109 @@ def worker(url: str, robot: str, decisions: int, jobs_file: str, cache: bool) ->
     )
 
 
+def fuzzy(url: str, keys: int) -> dict[str, Any]:
+    """Bulk-load ``keys`` transit keys of one method group; time Table 6's query."""
+    import psycopg
+
+    from apprentice.knowledge.postgres import PostgresStore
+
+    rng = random.Random(22)
+    side = max(2, round(keys ** (1 / 3)) + 1)
+    actions = ("start_cutting", "start_drilling")
+    t0 = time.perf_counter()
+    with psycopg.connect(url, autocommit=True) as conn:
+        conn.execute("ALTER TABLE apprentice.knowledge DISABLE TRIGGER USER")
+        seen: set[tuple[int, int, int]] = set()
+        with (
+            conn.cursor() as cur,
+            cur.copy(
+                "COPY apprentice.knowledge (session, sda, action, methods, n1, n2, n3, point, "
+                "count, last_seq) FROM STDIN"
+            ) as copy,
+        ):
+            while len(seen) < keys:
+                v = (rng.randrange(side), rng.randrange(side), rng.randrange(side))
+                if v in seen:
+                    continue
+                seen.add(v)
+                copy.write_row(
+                    (
+                        "TF",
+                        f"1:{v[0]},2:{v[1]},3:{v[2]}",
+                        rng.choice(actions),
+                        "1+2+3",
+                        *v,
+                        f"({v[0]}, {v[1]}, {v[2]})",
+                        rng.randint(1, 3),
+                        len(seen),
+                    )
+                )
+        conn.execute("ALTER TABLE apprentice.knowledge ENABLE TRIGGER USER")
+        conn.execute(
+            "INSERT INTO apprentice.keys SELECT session, sda, min(methods), "
+            "array_agg(action ORDER BY action) FROM apprentice.knowledge "
+            "WHERE methods <> '' GROUP BY session, sda ON CONFLICT DO NOTHING"
+        )
+        conn.execute(
+            "INSERT INTO apprentice.keysets SELECT session, methods, actions, count(*) "
+            "FROM apprentice.keys GROUP BY 1, 2, 3 ON CONFLICT (session, methods, actions) "
+            "DO UPDATE SET keys = excluded.keys"
+        )
+        conn.execute("SELECT setval('apprentice.kb_seq', %s)", (len(seen) + 1,))
+        conn.execute("ANALYZE apprentice.knowledge")
+    log(f"fuzzy: {keys:,} keys loaded in {time.perf_counter() - t0:.1f} s")
+    store = PostgresStore(url, pool_size=1)
+    times = []
+    for _ in range(300):
+        wanted = [rng.randrange(side + 4), rng.randrange(side + 4), rng.randrange(side + 4)]
+        exclude = ",".join(f"{i + 1}:{v}" for i, v in enumerate(wanted))
+        t = time.perf_counter()
+        store.nearest("TF", "1+2+3", exclude, wanted, actions)
+        times.append(time.perf_counter() - t)
+    store.close()
+    times.sort()
+    return {
+        "keys": keys,
+        "p50_ms": round(times[len(times) // 2] * 1e3, 3),
+        "p99_ms": round(times[int(0.99 * len(times))] * 1e3, 3),
+    }
+
+
+def sync(url: str) -> dict[str, Any]:
+    """A cache's first (full) pull, then 1,000 new mappings pulled incrementally."""
+    from apprentice.knowledge.base import Provenance
+    from apprentice.knowledge.cache import CachedStore
+    from apprentice.knowledge.postgres import PostgresStore
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t = time.perf_counter()
+        cache = CachedStore(url, Path(tmp) / "cache.sqlite", warn=False)
+        full = time.perf_counter() - t
+        keys = cache.size()
+        writer = PostgresStore(url, pool_size=1)
+        for i in range(1000):
+            sda = f"MT={i},RR=9"
+            writer.record(
+                "M", sda, "", "Grasp", Provenance("M", sda, "Grasp", "other", "x", "d", "ok", "")
+            )
+        writer.close()
+        t = time.perf_counter()
+        pulled = cache.pull()
+        incremental = time.perf_counter() - t
+        assert pulled == 1000, pulled
+        cache.close()
+    log(f"sync: full pull of {keys:,} keys {full:.2f} s, incremental 1,000 {incremental:.3f} s")
+    return {"keys": keys, "incremental_s": round(incremental, 3), "full_s": round(full, 2)}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--url", default="postgresql://postgres@127.0.0.1:5432/postgres")
     parser.add_argument("--robots", type=int, default=8)
     parser.add_argument("--decisions", type=int, default=3000, help="per robot")
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--kill", type=int, default=2, help="robots sent SIGKILL mid-run")
+    parser.add_argument("--fuzzy-keys", type=int, default=100_000)
     parser.add_argument(
         "--cache", action="store_true", help="robots read from a local cache (--cache FILE)"
     )
@@ -202,21 +310,35 @@ def main() -> None:
             assert r.stdin is not None
             r.stdin.write("go\n")
             r.stdin.flush()
+        victims = robots[: args.kill]
+        time.sleep(1.0)
+        for r in victims:
+            r.send_signal(signal.SIGKILL)
         results = []
-        for r in robots:
+        acknowledged = []
+        for i, r in enumerate(robots):
             out, _ = r.communicate()
+            if r in victims:
+                acks = Path(f"{jobs_file}.robot-{i + 1}.acks").read_text().split()
+                acknowledged += acks
+                continue
             if r.returncode != 0:
                 raise SystemExit(f"a robot failed (exit {r.returncode})")
             results.append(json.loads(out))
+            acknowledged += results[-1]["acknowledged"]
         wall = time.perf_counter() - start
+        for leftover in Path(jobs_file).parent.glob(Path(jobs_file).name + ".*.acks"):
+            leftover.unlink()
         os.unlink(jobs_file)
-        acknowledged = [d for res in results for d in res["acknowledged"]]
         latencies = sorted(t for res in results for t in res["latencies"])
         with psycopg.connect(url, autocommit=True) as conn:
             stored = {
-                row[0] for row in conn.execute("SELECT decision_id FROM provenance").fetchall()
+                row[0]
+                for row in conn.execute("SELECT decision_id FROM apprentice.provenance").fetchall()
             }
-            (counted,) = conn.execute("SELECT coalesce(sum(count), 0) FROM knowledge").fetchone()
+            (counted,) = conn.execute(
+                "SELECT coalesce(sum(count), 0) FROM apprentice.knowledge"
+            ).fetchone()
         lost = sum(1 for d in acknowledged if d not in stored) + abs(int(counted) - len(stored))
         p99 = latencies[min(len(latencies) - 1, int(0.99 * len(latencies)))]
         result = {
@@ -225,6 +347,7 @@ def main() -> None:
             "decisions_per_s": round(len(acknowledged) / wall, 1),
             "lost": lost,
             "p99_ms": round(p99 * 1e3, 2),
+            "killed": len(victims),
         }
         cpu = sum(r["client_cpu"] + r["server_cpu"] for r in results)
         log(
@@ -240,6 +363,8 @@ def main() -> None:
             f"p50 {latencies[len(latencies) // 2] * 1e3:.2f} ms, p99 {result['p99_ms']} ms; "
             f"load average {os.getloadavg()[0]:.1f}"
         )
+        result["fuzzy"] = fuzzy(url, args.fuzzy_keys)
+        result["sync"] = sync(url)
     finally:
         with psycopg.connect(args.url, autocommit=True) as admin:
             admin.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
