@@ -6,7 +6,8 @@ Run:  .venv/bin/python benchmarks/decisions.py [--json] [--quick]
 * exact: propose (exact key + proposal rule) on a SQLite KB of 10^6 keys, through
   its read cache, with a realistic key mix: 80 % the keys of the job at hand (1,000
   keys, revisited), 15 % any learned key, 5 % keys never seen (a demonstration
-  follows). Goal p99 <= 5 us.
+  follows); p99 is also reported per kind of key (job / any / unseen). Goal p99 <= 5 us.
+  ``open_s``: opening that 10^6-key KB again, as every ``simulate`` does (goal <= 1 s).
 * fuzzy: Table 6 / Eq. 2 at 10^5 transit keys, proposals through the SQLite store.
   realistic: every key on the one method set {cutting, drilling} (as on a real
   site, where the registry has a handful of method sets), probes near learned keys
@@ -95,11 +96,20 @@ def bench_exact(n: int, queries: int) -> dict[str, Any]:
             for i, k in enumerate(keys)
         )
         load = time.perf_counter() - t0
+        # Opening the KB again, as every `simulate` does (goal <= 1 s at 10^6 keys).
+        store.close()
+        t0 = time.perf_counter()
+        store = SQLiteStore(Path(tmp) / "kb.sqlite")
+        store.entries("M", keys[0].key)
+        open_s = time.perf_counter() - t0
         kb = KnowledgeBase(store)
         mix = []
+        kinds = []
         for _ in range(queries):
             r = rng.random()
-            mix.append(rng.choice(hot if r < 0.8 else keys if r < 0.95 else unknown))
+            kind = "job" if r < 0.8 else "any" if r < 0.95 else "unseen"
+            kinds.append(kind)
+            mix.append(rng.choice(hot if kind == "job" else keys if kind == "any" else unknown))
         for sda in mix[:1000]:  # warm-up
             policy.propose(kb, "M", sda, ACTIONS)
         times = []
@@ -115,15 +125,25 @@ def bench_exact(n: int, queries: int) -> dict[str, Any]:
             kb.record("M", sda.key, "Grasp", coworker="bench")
             record.append((clock() - t0) * 1e6)
         kb.close()
+    by_kind = {
+        kind: round(
+            percentile([t for t, k in zip(times, kinds, strict=True) if k == kind], 0.99), 2
+        )
+        for kind in ("job", "any", "unseen")
+    }
     out = {
         "p50_us": round(percentile(times, 0.5), 2),
         "p99_us": round(percentile(times, 0.99), 2),
+        # p99 apart: the job's own (hot) keys, any learned (cold) key, never-seen keys
+        "p99_us_by_kind": by_kind,
         "keys": n,
+        "open_s": round(open_s, 2),
     }
     log(
         f"exact: {n:,} keys (bulk load + cache fill {load:.1f} s), {queries:,} proposals: "
         f"p50 {out['p50_us']} us, p99 {out['p99_us']} us (goal p99 <= 5 us); record p50 "
-        f"{percentile(record, 0.5):.1f} us, p99 {percentile(record, 0.99):.1f} us"
+        f"{percentile(record, 0.5):.1f} us, p99 {percentile(record, 0.99):.1f} us; p99 by kind "
+        f"{by_kind}; open {open_s:.2f} s (goal <= 1 s)"
     )
     return out
 
@@ -375,6 +395,7 @@ def main() -> None:
         },
         "job_10k": bench_job(panels),
     }
+    result["open_s"] = result["exact"]["open_s"]
     log(f"load average {os.getloadavg()[0]:.1f}")
     if args.json:
         print(json.dumps(result))

@@ -242,7 +242,7 @@ def test_a_nul_in_a_site_name_is_bad_input(db: str, tmp_path: Path) -> None:
     site.write_text("\n".join(lines) + "\n", encoding="utf-8")
     result = _cli("simulate", str(site), "--teacher", TEACHER, "--kb", db)
     assert result.returncode == 2, result.stderr
-    assert len(result.stderr.strip().splitlines()) == 1
+    assert len(result.stderr.strip().splitlines()) == 1 and "NUL" in result.stderr
 
 
 def test_the_cube_index_answers_as_the_memory_store(db: str) -> None:

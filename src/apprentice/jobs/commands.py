@@ -71,6 +71,7 @@ def simulate(options: JobOptions) -> JobResult:
         os.environ["APPRENTICE_SENSING"] = options.sensing
     check_kb_path(options.kb)
     check_kb_path(options.cache)
+    check_storable(sites, options.kb)
     # Journaled (durable steps) or one KB transaction. Without a journal, a run refused
     # at run time also leaves the log as it was.
     journaled = bool(options.journal)
@@ -230,6 +231,20 @@ def resume(
         journal.close()
 
 
+def check_storable(sites: Sequence[Site], kb: str | None) -> None:
+    """Text a fleet database cannot store is bad input before anything runs: PostgreSQL's
+    text holds no NUL character, and a site's name goes into every provenance line."""
+    if not is_url(kb):
+        return
+    for site in sites:
+        if "\x00" in site.name:
+            raise InputError(
+                "the site name holds a NUL character, which PostgreSQL cannot store",
+                file=str(site.source),
+                field="name",
+            )
+
+
 def _creates(kb: str | None) -> bool:
     """Whether opening ``kb`` creates a SQLite file (a URL or memory creates none)."""
     return kb is not None and kb != ":memory:" and not is_url(kb) and not Path(kb).exists()
@@ -262,6 +277,7 @@ def replay(options: JobOptions, log_path: str, *, go_on: bool = False) -> JobRes
     sites = _load_sites(options.sites)
     check_kb_path(options.kb)
     check_kb_path(options.cache)
+    check_storable(sites, options.kb)
     lines = read_log(log_path)
     teacher = None
     if go_on:

@@ -281,14 +281,22 @@ class PostgresStore(KnowledgeStore):
         # (taxicab, Eq. 2). Of the first ``limit`` rows, those at the least D are
         # ordered by Table 6's ties (higher count, more recent, smaller key); if all of
         # them are at that D, more might be: ask again for twice as many.
+        # One statement: the nearest rows and (beside each) how many keys were
+        # candidates: keys with at least one of the options learned, from the
+        # trigger-kept key sets (not a count over the group), less the excluded key.
         limit = 32
         while True:
             rows = self._run(
-                "SELECT sda, action, count, last_seq, point <#> cube(%(p)s::float8[]) "
-                "FROM apprentice.knowledge "
-                "WHERE session = %(s)s AND methods = %(m)s AND point IS NOT NULL "
-                "AND sda <> %(x)s AND action = ANY(%(a)s) "
-                "ORDER BY point <#> cube(%(p)s::float8[]) LIMIT %(n)s",
+                "SELECT n.*, (SELECT coalesce(sum(keys), 0) FROM apprentice.keysets "
+                "  WHERE session = %(s)s AND methods = %(m)s AND actions && %(a)s) "
+                "- (SELECT count(*) FROM (SELECT 1 FROM apprentice.knowledge "
+                "  WHERE session = %(s)s AND sda = %(x)s AND methods = %(m)s "
+                "  AND action = ANY(%(a)s) LIMIT 1) AS e) "
+                "FROM (SELECT sda, action, count, last_seq, point <#> cube(%(p)s::float8[]) "
+                "  FROM apprentice.knowledge "
+                "  WHERE session = %(s)s AND methods = %(m)s AND point IS NOT NULL "
+                "  AND sda <> %(x)s AND action = ANY(%(a)s) "
+                "  ORDER BY point <#> cube(%(p)s::float8[]) LIMIT %(n)s) AS n",
                 {
                     "p": wanted_point,
                     "s": session,
@@ -305,18 +313,7 @@ class PostgresStore(KnowledgeStore):
             if len(ties) < len(rows) or len(rows) < limit:
                 break
             limit *= 4
-        best = min(ties, key=lambda r: (-r[2], -r[3], r[0].encode()))
-        sda, action, count, seq, d = best
-        # How many keys were candidates: keys with at least one of the options learned,
-        # from the trigger-kept key sets (not a count over the group).
-        keys = self._run(
-            "SELECT coalesce(sum(keys), 0) - (SELECT count(*) FROM ("
-            "  SELECT 1 FROM apprentice.knowledge WHERE session = %s AND sda = %s "
-            "  AND methods = %s AND action = ANY(%s) LIMIT 1) AS x) "
-            "FROM apprentice.keysets WHERE session = %s AND methods = %s AND actions && %s",
-            (session, exclude, methods, actions, session, methods, actions),
-            fetch="one",
-        )[0]
+        sda, action, count, seq, d, keys = min(ties, key=lambda r: (-r[2], -r[3], r[0].encode()))
         return Nearest(sda, Entry(action, int(count), int(seq)), round(d), int(keys))
 
     def changes_since(

@@ -64,6 +64,9 @@ def serve(
         sites = [load_site(path) for path in options.sites]
         check_sites_runnable(sites)  # poses within reach, KB path usable: before opening it
         check_kb_path(options.kb)
+        from apprentice.jobs.commands import check_storable
+
+        check_storable(sites, options.kb)
         users = UserStore(users_path)
         twin = options.twin or os.environ.get("APPRENTICE_TWIN") or "kinematic"
         journal = None
