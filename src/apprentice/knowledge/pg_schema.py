@@ -19,7 +19,9 @@ Version 3 adds what makes the fleet scale:
   a lookup, not a count over the group.
 * ``tx``: the transaction that last changed a row (``xid8``, set by a trigger), and
   ``removed``, the mappings deleted and by which transaction: a robot's cache pulls
-  only what changed since the snapshot of its last pull.
+  only what changed since the snapshot of its last pull. ``tx`` is not indexed, so
+  that counting a decision stays a HOT update (no index touched); a pull scans the
+  table's narrow columns (about 0.1 s per 10^6 mappings) and ships only the changes.
 
 A database of schema version 2 or older (tables in ``public``, marked by
 ``public.apprentice_meta``) is moved into the schema and migrated; a ``public``
@@ -125,8 +127,9 @@ MIGRATIONS: dict[int, tuple[str, ...]] = {
         "DEFAULT pg_current_xact_id()",
         "CREATE INDEX IF NOT EXISTS knowledge_by_point ON apprentice.knowledge "
         "USING gist (session, methods, point) WHERE point IS NOT NULL",
-        "CREATE INDEX IF NOT EXISTS knowledge_by_tx ON apprentice.knowledge (tx)",
-        "CREATE INDEX IF NOT EXISTS provenance_by_robot ON apprentice.provenance (robot)",
+        # No index on tx: a count's update then changes no indexed column and stays a
+        # HOT update (room for it kept in each page); a pull scans the table instead.
+        "ALTER TABLE apprentice.knowledge SET (fillfactor = 85)",
         """CREATE TABLE IF NOT EXISTS apprentice.removed (
             session text NOT NULL, sda text NOT NULL, action text NOT NULL,
             tx xid8 NOT NULL DEFAULT pg_current_xact_id())""",
