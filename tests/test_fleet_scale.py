@@ -299,3 +299,33 @@ def test_a_cache_pulls_only_what_changed(db: str, tmp_path: Path) -> None:
     assert [e.action for e in cache.entries("M", "CC=9")] == ["Grasp"]
     cache.close()
     fleet.close()
+
+
+def test_passwords_are_hidden_and_never_kept() -> None:
+    from apprentice.errors.rendering import shorten
+    from apprentice.errors.secrets import redact, without_password
+    from apprentice.jobs.journal import kb_location
+
+    url = "postgresql://ana:p@ss:w0rd@db:5432/fleet?sslmode=require&password=x%20y&a=b"
+    assert redact(url) == "postgresql://ana:***@db:5432/fleet?sslmode=require&password=***&a=b"
+    assert without_password(url) == "postgresql://ana@db:5432/fleet?sslmode=require&a=b"
+    assert kb_location(url) == without_password(url)
+    assert redact("host=db password='a b' dbname=fleet") == "host=db password=*** dbname=fleet"
+    assert "w0rd" not in shorten(f"cannot reach {url}: timeout")
+    assert without_password("postgresql://db/fleet") == "postgresql://db/fleet"
+
+
+def test_robot_names_default_to_host_and_device() -> None:
+    import socket
+
+    from apprentice.errors import InputError
+    from apprentice.jobs.options import JobOptions, default_robot
+    from apprentice.site.file import load_site
+
+    site = load_site(SITE)
+    assert default_robot(site) == f"{socket.gethostname()}/handling-arm"
+    assert default_robot(site, "arm-7") == "arm-7"
+    assert JobOptions(robot="arm-7").robot == "arm-7"
+    for bad in ("", "  ", "a\x00b", "two\nlines", "x" * 201):
+        with pytest.raises(InputError):
+            JobOptions(robot=bad)

@@ -159,7 +159,7 @@ class CachedStore(KnowledgeStore):
         def attempt() -> None:
             try:
                 self._reached = PostgresStore(self.url, timeout=self.timeout, pool_size=2)
-            except KnowledgeUnavailable:
+            except Exception:  # unreachable, or refused (e.g. a schema to migrate): later
                 self._next_try = _time.monotonic() + self.retry_s
 
         if self._trying is None or not self._trying.is_alive():
