@@ -154,8 +154,10 @@ def fuzzy(url: str, keys: int) -> dict[str, Any]:
     """Bulk-load ``keys`` transit keys of one method group; time Table 6's query."""
     import psycopg
 
+    from apprentice.knowledge.pg_schema import group_of
     from apprentice.knowledge.postgres import PostgresStore
 
+    group = group_of("TF", "1+2+3")
     rng = random.Random(22)
     side = max(2, round(keys ** (1 / 3)) + 1)
     actions = ("start_cutting", "start_drilling")
@@ -182,7 +184,7 @@ def fuzzy(url: str, keys: int) -> dict[str, Any]:
                         rng.choice(actions),
                         "1+2+3",
                         *v,
-                        f"({v[0]}, {v[1]}, {v[2]})",
+                        f"({group}, {v[0]}, {v[1]}, {v[2]})",
                         rng.randint(1, 3),
                         len(seen),
                     )

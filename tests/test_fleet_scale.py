@@ -129,7 +129,8 @@ def test_kill_9_and_resume_on_a_password_url_gives_the_uninterrupted_totals(
     # The stop after the journal row, before the KB count: undo the last step's count.
     steps = sqlite3.connect(journal)
     (last,) = steps.execute(
-        "SELECT decision_id FROM steps WHERE decision_id <> '' ORDER BY step DESC LIMIT 1"
+        "SELECT decision_id FROM steps WHERE decision_id <> '' "
+        "AND json_extract(line, '$.decided_by') <> 'default' ORDER BY step DESC LIMIT 1"
     ).fetchone()
     steps.close()
     with psycopg.connect(db, autocommit=True) as conn:
@@ -138,18 +139,22 @@ def test_kill_9_and_resume_on_a_password_url_gives_the_uninterrupted_totals(
             "RETURNING session, sda, action",
             (last,),
         ).fetchone()
-        assert row is not None
-        conn.execute(
-            "UPDATE apprentice.knowledge SET count = count - 1 "
-            "WHERE session = %s AND sda = %s AND action = %s AND count > 1",
-            row,
-        )
-        conn.execute(
-            "DELETE FROM apprentice.knowledge WHERE session = %s AND sda = %s AND action = %s "
-            "AND count = 1 AND NOT EXISTS (SELECT 1 FROM apprentice.provenance p WHERE "
-            "p.session = %s AND p.sda = %s AND p.action = %s)",
-            (*row, *row),
-        )
+        if row is not None:  # (None: the kill itself fell between journal row and count)
+            conn.execute(
+                "UPDATE apprentice.knowledge SET count = count - 1 "
+                "WHERE session = %s AND sda = %s AND action = %s AND count > 1",
+                row,
+            )
+            conn.execute(
+                "DELETE FROM apprentice.knowledge WHERE session = %s AND sda = %s "
+                "AND action = %s AND count = 1 AND NOT EXISTS (SELECT 1 FROM "
+                "apprentice.provenance p WHERE p.session = %s AND p.sda = %s AND p.action = %s)",
+                (*row, *row),
+            )
+    with psycopg.connect(db, autocommit=True) as conn:
+        assert not conn.execute(
+            "SELECT 1 FROM apprentice.provenance WHERE decision_id = %s", (last,)
+        ).fetchone()
 
     # The journal keeps the URL as given but for its password.
     raw = journal.read_bytes() + b"".join(p.read_bytes() for p in tmp_path.glob("job.journal-*"))

@@ -8,11 +8,15 @@ one transaction under an advisory lock, so robots starting together migrate once
 
 Version 3 adds what makes the fleet scale:
 
-* ``point``: the key's pending counts as a ``cube`` (PostgreSQL's contrib extension),
-  in a GiST index with ``session`` and ``methods`` (``btree_gist``), so Table 6's
-  nearest key is an index scan ordered by ``<#>``, the taxicab distance of Eq. 2.
-  ``cube`` holds at most 100 dimensions: keys with more pending methods get no point
-  and their fuzzy search falls back to a scan (same answers, slower).
+* ``point``: the key's pending counts as a ``cube`` (PostgreSQL's contrib extension)
+  in a GiST index, so Table 6's nearest key is an index scan ordered by ``<#>``, the
+  taxicab distance of Eq. 2. The first coordinate is the key's group (session and
+  pending-method set, :func:`group_of`) times :data:`GROUP_SPACING`: within a group it
+  cancels out of every distance, and other groups lie so far away that the scan meets
+  them only after the group's own keys (they are filtered out by the query in any
+  case: a collision of two groups' numbers costs time, never an answer). ``cube``
+  holds at most 100 dimensions: keys of more than 99 pending methods get no point and
+  their fuzzy search falls back to a scan (same answers, slower).
 * ``keysets``: how many keys of a (session, methods) group have each set of learned
   actions (kept by a trigger with each key's set in ``keys``, whose row lock orders
   concurrent changes of one key), so the number of candidates a fuzzy answer reports is
@@ -36,11 +40,21 @@ from typing import Any
 from apprentice.errors import ApprenticeError, InputError
 from apprentice.scene.sda import MAX_INDEXED_METHODS, pending_numbers
 
-__all__ = ["CUBE_DIMENSIONS", "SCHEMA_VERSION", "migrate", "point_of", "schema_version"]
+__all__ = [
+    "CUBE_DIMENSIONS",
+    "SCHEMA_VERSION",
+    "group_of",
+    "migrate",
+    "point_of",
+    "schema_version",
+]
 
 SCHEMA_VERSION = 3
 #: The most dimensions PostgreSQL's cube holds (CUBE_MAX_DIM).
 CUBE_DIMENSIONS = 100
+#: How far apart groups lie on the first coordinate (float8 stays exact: < 2^53).
+GROUP_SPACING = 1_000_000
+_GROUPS = 1_000_003  # a prime: group numbers 0 .. _GROUPS - 1
 
 _N = [f"n{i}" for i in range(1, MAX_INDEXED_METHODS + 1)]
 _LOCK = 0x61707072  # advisory lock key for migrations ("appr")
@@ -121,12 +135,11 @@ MIGRATIONS: dict[int, tuple[str, ...]] = {
     ),
     3: (
         "CREATE EXTENSION IF NOT EXISTS cube",
-        "CREATE EXTENSION IF NOT EXISTS btree_gist",
         "ALTER TABLE apprentice.knowledge ADD COLUMN IF NOT EXISTS point cube",
         "ALTER TABLE apprentice.knowledge ADD COLUMN IF NOT EXISTS tx xid8 NOT NULL "
         "DEFAULT pg_current_xact_id()",
         "CREATE INDEX IF NOT EXISTS knowledge_by_point ON apprentice.knowledge "
-        "USING gist (session, methods, point) WHERE point IS NOT NULL",
+        "USING gist (point) WHERE point IS NOT NULL",
         # No index on tx: a count's update then changes no indexed column and stays a
         # HOT update (room for it kept in each page); a pull scans the table instead.
         "ALTER TABLE apprentice.knowledge SET (fillfactor = 85)",
@@ -170,15 +183,23 @@ MIGRATIONS: dict[int, tuple[str, ...]] = {
 _LEGACY_TABLES = ("knowledge", "provenance")
 
 
-def point_of(methods: str, sda: str) -> list[int] | None:
-    """A key's point for the cube index: its pending counts (None: no fuzzy key, or more
-    than :data:`CUBE_DIMENSIONS` pending methods)."""
+def group_of(session: str, methods: str) -> float:
+    """The first coordinate of a group's points: a stable number of (session, methods)."""
+    import hashlib
+
+    digest = hashlib.blake2b(f"{session}\x01{methods}".encode(), digest_size=8).digest()
+    return float((int.from_bytes(digest, "big") % _GROUPS) * GROUP_SPACING)
+
+
+def point_of(session: str, methods: str, sda: str) -> list[float] | None:
+    """A key's point for the cube index: its group, then its pending counts (None: no
+    fuzzy key, or more than ``CUBE_DIMENSIONS - 1`` pending methods)."""
     if not methods:
         return None
     values = pending_numbers(sda)
-    if not values or len(values) > CUBE_DIMENSIONS:
+    if not values or len(values) >= CUBE_DIMENSIONS:
         return None
-    return list(values)
+    return [group_of(session, methods), *map(float, values)]
 
 
 def schema_version(conn: Any) -> int:
@@ -248,7 +269,7 @@ def migrate(conn: Any, *, target: int = SCHEMA_VERSION) -> tuple[int, int]:
             )
     except (psycopg.errors.FeatureNotSupported, psycopg.errors.UndefinedFile) as exc:
         raise ApprenticeError(
-            "the fleet knowledge base needs PostgreSQL's cube and btree_gist extensions "
+            "the fleet knowledge base needs PostgreSQL's cube extension "
             f"(postgresql-contrib): {str(exc).strip().splitlines()[0]}"
         ) from None
     return before, target
@@ -267,6 +288,6 @@ def _fill_points(conn: Any) -> None:
             [
                 (point, session, sda)
                 for session, sda, methods in rows
-                if (point := point_of(methods, sda)) is not None
+                if (point := point_of(session, methods, sda)) is not None
             ],
         )

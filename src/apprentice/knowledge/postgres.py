@@ -41,6 +41,7 @@ from apprentice.knowledge.base import (
 from apprentice.knowledge.pg_schema import (
     CUBE_DIMENSIONS,
     SCHEMA_VERSION,
+    group_of,
     instance_of,
     point_of,
     schema_version,
@@ -112,7 +113,7 @@ def _record_params(
         "cell": p.cell,
     }
     params.update(zip(_N, numbers(methods, sda), strict=True))
-    params["point"] = point_of(methods, sda)
+    params["point"] = point_of(session, methods, sda)
     for name, value in params.items():
         if isinstance(value, str) and "\x00" in value:
             raise InputError(
@@ -272,12 +273,12 @@ class PostgresStore(KnowledgeStore):
     ) -> Nearest | None:
         if not options or not methods:
             return None
-        if not wanted or len(wanted) > CUBE_DIMENSIONS:
+        if not wanted or len(wanted) >= CUBE_DIMENSIONS:
             # No cube point (cube holds at most 100 dimensions): the generic scan.
             return super().nearest(session, methods, exclude, wanted, options)
-        wanted_point = [float(v) for v in wanted]
+        wanted_point = [group_of(session, methods), *(float(v) for v in wanted)]
         actions = sorted(set(options))
-        # The GiST index (session, methods, point) yields rows nearest first by <#>
+        # The GiST index on point (group, counts) yields rows nearest first by <#>
         # (taxicab, Eq. 2). Of the first ``limit`` rows, those at the least D are
         # ordered by Table 6's ties (higher count, more recent, smaller key); if all of
         # them are at that D, more might be: ask again for twice as many.
@@ -458,7 +459,7 @@ class PostgresStore(KnowledgeStore):
                                 r.action,
                                 r.methods,
                                 *numbers(r.methods, r.sda),
-                                point_of(r.methods, r.sda),
+                                point_of(r.session, r.methods, r.sda),
                                 r.count,
                                 int(base) + r.last_seq,
                             )
