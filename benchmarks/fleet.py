@@ -184,7 +184,8 @@ def fuzzy(url: str, keys: int) -> dict[str, Any]:
                         rng.choice(actions),
                         "1+2+3",
                         *v,
-                        f"({group}, {v[0]}, {v[1]}, {v[2]})",
+                        f"({group}, {v[0]}, {v[1]}, {v[2]}),"
+                        f"({group + 0.25}, {v[0] + 0.25}, {v[1] + 0.25}, {v[2] + 0.25})",
                         rng.randint(1, 3),
                         len(seen),
                     )

@@ -280,6 +280,23 @@ def test_the_cube_index_answers_as_the_memory_store(db: str) -> None:
                 want.distance,
                 want.candidates,
             )
+    # A ring of 101 keys at one D from the probe (more than one batch of the scan), a
+    # constant coordinate, counts and recency deciding.
+    for i in range(101):
+        key = f"1:{i},2:{100 - i},3:7"
+        for _ in range(1 + (i * 37) % 5):
+            for kb in (pg, mem):
+                kb.record("TC", key, "start_cutting", methods="1+2+3")
+    got = pg.nearest("TC", "1+2+3", "1:0,2:0,3:7", [0, 0, 7], ["start_cutting"])
+    want = mem.nearest("TC", "1+2+3", "1:0,2:0,3:7", [0, 0, 7], ["start_cutting"])
+    assert got is not None and want is not None
+    assert (got.key, got.entry.count, got.distance, got.candidates) == (
+        want.key,
+        want.entry.count,
+        want.distance,
+        want.candidates,
+    )
+    assert got.distance == 100
     pg.close()
 
 

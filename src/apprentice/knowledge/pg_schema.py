@@ -55,6 +55,8 @@ CUBE_DIMENSIONS = 100
 #: How far apart groups lie on the first coordinate (float8 stays exact: < 2^53).
 GROUP_SPACING = 1_000_000
 _GROUPS = 1_000_003  # a prime: group numbers 0 .. _GROUPS - 1
+#: How far a key's box reaches past its point in every dimension (exact in float8).
+EXTENT = 0.25
 
 _N = [f"n{i}" for i in range(1, MAX_INDEXED_METHODS + 1)]
 _LOCK = 0x61707072  # advisory lock key for migrations ("appr")
@@ -191,15 +193,25 @@ def group_of(session: str, methods: str) -> float:
     return float((int.from_bytes(digest, "big") % _GROUPS) * GROUP_SPACING)
 
 
-def point_of(session: str, methods: str, sda: str) -> list[float] | None:
-    """A key's point for the cube index: its group, then its pending counts (None: no
-    fuzzy key, or more than ``CUBE_DIMENSIONS - 1`` pending methods)."""
+def point_of(
+    session: str, methods: str, sda: str
+) -> tuple[list[float], list[float]] | tuple[None, None]:
+    """A key's box for the cube index, (lower, upper): its group, then its pending
+    counts, each widened by :data:`EXTENT` ((None, None): no fuzzy key, or more than
+    ``CUBE_DIMENSIONS - 1`` pending methods).
+
+    The width keeps every dimension of every GiST page's bounding box non-empty (cube's
+    split and penalty work on volumes, which a constant coordinate, like the group,
+    would make zero for every page); a query's ``<#>`` to a box is then Eq. 2's D less
+    at most ``EXTENT`` per dimension, and ``PostgresStore.nearest`` computes D exactly.
+    """
     if not methods:
-        return None
+        return None, None
     values = pending_numbers(sda)
     if not values or len(values) >= CUBE_DIMENSIONS:
-        return None
-    return [group_of(session, methods), *map(float, values)]
+        return None, None
+    lower = [group_of(session, methods), *map(float, values)]
+    return lower, [v + EXTENT for v in lower]
 
 
 def schema_version(conn: Any) -> int:
@@ -283,11 +295,11 @@ def _fill_points(conn: Any) -> None:
     ).fetchall()
     with conn.cursor() as cur:
         cur.executemany(
-            "UPDATE apprentice.knowledge SET point = cube(%s::float8[]) "
+            "UPDATE apprentice.knowledge SET point = cube(%s::float8[], %s::float8[]) "
             "WHERE session = %s AND sda = %s",
             [
-                (point, session, sda)
+                (*box, session, sda)
                 for session, sda, methods in rows
-                if (point := point_of(session, methods, sda)) is not None
+                if (box := point_of(session, methods, sda))[0] is not None
             ],
         )

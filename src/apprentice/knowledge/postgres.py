@@ -64,8 +64,8 @@ WITH p AS (
     INSERT INTO apprentice.knowledge (session, sda, action, methods, {_N_COLUMNS}, point,
                                       count, last_seq)
     SELECT %(session)s, %(sda)s, %(action)s, %(methods)s,
-           {", ".join(f"%({n})s::integer" for n in _N)}, cube(%(point)s::float8[]), 1,
-           nextval('apprentice.kb_seq') FROM p
+           {", ".join(f"%({n})s::integer" for n in _N)},
+           cube(%(lo)s::float8[], %(hi)s::float8[]), 1, nextval('apprentice.kb_seq') FROM p
     ON CONFLICT (session, sda, action) DO UPDATE
         SET count = knowledge.count + 1,
             last_seq = GREATEST(knowledge.last_seq, excluded.last_seq)
@@ -81,7 +81,8 @@ SELECT count, last_seq FROM apprentice.knowledge
 _UPSERT_ADD = (
     f"INSERT INTO apprentice.knowledge (session, sda, action, methods, {_N_COLUMNS}, point, "
     "count, last_seq) "
-    f"VALUES (%s, %s, %s, %s, {', '.join('%s' for _ in _N)}, cube(%s::float8[]), %s, %s) "
+    f"VALUES (%s, %s, %s, %s, {', '.join('%s' for _ in _N)}, "
+    "cube(%s::float8[], %s::float8[]), %s, %s) "
     "ON CONFLICT (session, sda, action) DO UPDATE SET count = knowledge.count + excluded.count, "
     "last_seq = GREATEST(knowledge.last_seq, excluded.last_seq)"
 )
@@ -113,7 +114,7 @@ def _record_params(
         "cell": p.cell,
     }
     params.update(zip(_N, numbers(methods, sda), strict=True))
-    params["point"] = point_of(session, methods, sda)
+    params["lo"], params["hi"] = point_of(session, methods, sda)
     for name, value in params.items():
         if isinstance(value, str) and "\x00" in value:
             raise InputError(
@@ -278,13 +279,13 @@ class PostgresStore(KnowledgeStore):
             return super().nearest(session, methods, exclude, wanted, options)
         wanted_point = [group_of(session, methods), *(float(v) for v in wanted)]
         actions = sorted(set(options))
-        # The GiST index on point (group, counts) yields rows nearest first by <#>
-        # (taxicab, Eq. 2). Of the first ``limit`` rows, those at the least D are
-        # ordered by Table 6's ties (higher count, more recent, smaller key); if all of
-        # them are at that D, more might be: ask again for twice as many.
-        # One statement: the nearest rows and (beside each) how many keys were
-        # candidates: keys with at least one of the options learned, from the
-        # trigger-kept key sets (not a count over the group), less the excluded key.
+        # The GiST index on the keys' boxes (point_of) yields rows by <#> (taxicab), a
+        # lower bound d' of Eq. 2's D within a quarter per dimension. Rows come in d'
+        # order; once the last row's d' exceeds the least exact D seen, no row still
+        # to come can be nearer, nor as near: the ties at that D (higher count, more
+        # recent, smaller key: Table 6) are all here. Otherwise ask for 4x as many.
+        # Beside each row: how many keys were candidates (keys with one of the options
+        # learned, from the trigger-kept key sets, less the excluded key).
         limit = 32
         while True:
             rows = self._run(
@@ -309,13 +310,19 @@ class PostgresStore(KnowledgeStore):
             )
             if not rows:
                 return None
-            least = rows[0][4]
-            ties = [r for r in rows if r[4] <= least + 0.5]
-            if len(ties) < len(rows) or len(rows) < limit:
+            exact = [
+                (sum(abs(a - b) for a, b in zip(pending_numbers(r[0]), wanted, strict=True)), r)
+                for r in rows
+            ]
+            least = min(e[0] for e in exact)
+            if len(rows) < limit or rows[-1][4] > least:
                 break
             limit *= 4
-        sda, action, count, seq, d, keys = min(ties, key=lambda r: (-r[2], -r[3], r[0].encode()))
-        return Nearest(sda, Entry(action, int(count), int(seq)), round(d), int(keys))
+        d, (sda, action, count, seq, _, keys) = min(
+            (e for e in exact if e[0] == least),
+            key=lambda e: (-e[1][2], -e[1][3], e[1][0].encode()),
+        )
+        return Nearest(sda, Entry(action, int(count), int(seq)), int(d), int(keys))
 
     def changes_since(
         self, xmin: int | None
@@ -459,7 +466,7 @@ class PostgresStore(KnowledgeStore):
                                 r.action,
                                 r.methods,
                                 *numbers(r.methods, r.sda),
-                                point_of(r.session, r.methods, r.sda),
+                                *point_of(r.session, r.methods, r.sda),
                                 r.count,
                                 int(base) + r.last_seq,
                             )
