@@ -61,6 +61,7 @@ def server() -> Iterator[str]:
 def url(server: str) -> str:
     """The module's database, emptied for each test."""
     with psycopg.connect(server, autocommit=True) as conn:
+        conn.execute("DROP SCHEMA IF EXISTS apprentice CASCADE")
         conn.execute("DROP TABLE IF EXISTS knowledge, provenance, apprentice_meta CASCADE")
         conn.execute("DROP SEQUENCE IF EXISTS kb_seq")
     return server
@@ -178,7 +179,7 @@ def test_migrate_creates_and_reports_the_schema(
     version = postgres.SCHEMA_VERSION
     assert json.loads(capsys.readouterr().out) == {"kb": url, "from": version, "to": version}
     with psycopg.connect(url, autocommit=True) as conn:
-        conn.execute("UPDATE apprentice_meta SET value = 99 WHERE key = 'schema_version'")
+        conn.execute("UPDATE apprentice.meta SET value = 99 WHERE key = 'schema_version'")
     assert main(["kb", "show", url]) == 2
     assert "newer" in capsys.readouterr().err
 
@@ -343,10 +344,16 @@ def test_offline_robot_keeps_working_and_syncs_exactly_once(url: str, tmp_path: 
         fleet = open_kb(url)
         assert fleet.count("M", "MT=1", "Grasp") == 1
         proxy.restore()
-        # The next decision finds the database again and pushes the outbox first.
+        # The next decision is queued at once while a background thread reaches for the
+        # database (the decision loop never waits for it) ...
         kb.record("M", "MT=1", "Grasp", decision_id="d3")
+        relay = kb.store._trying
+        assert relay is not None
+        relay.join(10)
+        # ... and the one after pushes the outbox first.
+        kb.record("M", "MT=1", "Grasp", decision_id="d4")
         assert kb.store.online and kb.store.pending() == 0
-        assert fleet.count("M", "MT=1", "Grasp") == 3
+        assert fleet.count("M", "MT=1", "Grasp") == 4
         assert fleet.count("M", "RR=1", "Withdraw") == 1
         kb.close()
         # A crash after the push but before the outbox was emptied re-sends: no effect.
@@ -360,8 +367,8 @@ def test_offline_robot_keeps_working_and_syncs_exactly_once(url: str, tmp_path: 
         db.commit()
         db.close()
         assert main(["kb", "sync", url, "--cache", str(cache), "--json"]) == 0
-        assert fleet.count("M", "MT=1", "Grasp") == 3
-        assert len(list(fleet.store.provenance())) == 4
+        assert fleet.count("M", "MT=1", "Grasp") == 4
+        assert len(list(fleet.store.provenance())) == 5
         fleet.close()
     finally:
         proxy.close()
