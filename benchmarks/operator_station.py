@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import gzip
+import json
 import statistics
 import sys
 import time
@@ -51,8 +52,17 @@ def one_job(flow: str) -> dict[str, Any]:
         verb = "approve"
         if flow != "two clicks" and job.preview_plan is not None:
             verb = "approve_with_plan"
+        shown = job.snapshot()  # what the page shows: its version and plan hash
+        d = json.loads(shown.text)["state"]["decision"]
+        plan = d["plan"] if d["kind"] == "plan" else (d.get("proposal") or {}).get("plan")
         start = time.perf_counter()
-        snapshot = job.act(user, verb, decision)  # type: ignore[arg-type]
+        snapshot = job.act(
+            user,
+            verb,  # type: ignore[arg-type]
+            decision,
+            version=d["version"],
+            plan_hash=plan["hash"] if plan else None,
+        )
         times.append((time.perf_counter() - start) * 1000)
         sizes.append(len(snapshot.text))
         requests += 1

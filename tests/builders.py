@@ -337,3 +337,20 @@ def sheathing_teacher() -> Teacher:
         },
         file="<test>",
     )
+
+
+def answer_query(decision: dict[str, Any] | None, verb: str = "approve") -> str:
+    """The query an answer to ``decision`` (a ``state.decision``) names: its version and,
+    for an approval of a plan, the plan's content hash (the server requires both)."""
+    if decision is None:
+        return "?version=0"
+    query = f"?version={decision['version']}"
+    verb = verb.replace("_", "-")
+    plan = None
+    if verb == "approve" and decision.get("kind") == "plan":
+        plan = decision.get("plan")
+    elif verb == "approve-with-plan":
+        plan = (decision.get("proposal") or {}).get("plan")
+    if plan and plan.get("hash"):
+        query += f"&plan={plan['hash']}"
+    return query

@@ -18,7 +18,7 @@ from apprentice.knowledge.sqlite import SQLiteStore
 from apprentice.server.app import create_app
 from apprentice.server.users import UserStore
 
-from builders import sheathing_teacher, two_panel_sheathing
+from builders import answer_query, sheathing_teacher, two_panel_sheathing
 
 
 @pytest.fixture
@@ -77,14 +77,15 @@ def test_a_proposal_comes_with_its_plan_and_one_approval_runs_both(tokens: Any) 
     alice = tokens[1]["alice"]
     d = _state(client, alice)["state"]["decision"]
     assert d["kind"] == "target"
-    client.post(f"/api/decisions/{d['id']}/approve", headers=_h(alice))
+    client.post(f"/api/decisions/{d['id']}/approve{answer_query(d, 'approve')}", headers=_h(alice))
     d = _state(client, alice)["state"]["decision"]
     assert d["kind"] == "choose" and d["proposal"]["primitive"] == "Reach(material)"
     assert d["proposal"]["plan"]["waypoints"] >= 2 and "approve_with_plan" in d["verbs"]
     assert d["say"]["who"].startswith("robot's proposal, taught")
     steps = _state(client, alice)["state"]["job"]["steps"]
     r = client.post(
-        f"/api/decisions/{d['id']}/approve-with-plan?version={d['version']}", headers=_h(alice)
+        f"/api/decisions/{d['id']}/approve-with-plan{answer_query(d, 'approve-with-plan')}",
+        headers=_h(alice),
     )
     assert r.status_code == 200, r.text
     after = r.json()["state"]
@@ -98,16 +99,22 @@ def test_an_action_on_a_decision_that_changed_is_refused_with_what_changed(token
     client = _client(tokens)
     alice, bob = tokens[1]["alice"], tokens[1]["bob"]
     d = _state(client, alice)["state"]["decision"]
-    client.post(f"/api/decisions/{d['id']}/approve", headers=_h(alice))
+    client.post(f"/api/decisions/{d['id']}/approve{answer_query(d, 'approve')}", headers=_h(alice))
     d = _state(client, alice)["state"]["decision"]
     client.post(
-        f"/api/decisions/{d['id']}/demonstrate", json={"choice": "Reach(material)"}, headers=_h(bob)
+        f"/api/decisions/{d['id']}/demonstrate{answer_query(d, 'demonstrate')}",
+        json={"choice": "Reach(material)"},
+        headers=_h(bob),
     )
     plan = _state(client, alice)["state"]["decision"]
     assert plan["kind"] == "plan"
     # bob asks for another plan; alice's approval of the plan she saw must not take the new one
     assert (
-        client.post(f"/api/decisions/{plan['id']}/another-plan", headers=_h(bob)).status_code == 200
+        client.post(
+            f"/api/decisions/{plan['id']}/another-plan{answer_query(plan, 'another-plan')}",
+            headers=_h(bob),
+        ).status_code
+        == 200
     )
     r = client.post(
         f"/api/decisions/{plan['id']}/approve?version={plan['version']}", headers=_h(alice)
@@ -119,7 +126,9 @@ def test_an_action_on_a_decision_that_changed_is_refused_with_what_changed(token
     assert [p["alternative"] for p in now["previous_plans"]] == [0]  # side by side
     # Going back to the earlier plan offers it again (the newer one is then the "previous").
     back = client.post(
-        f"/api/decisions/{now['id']}/use-plan", json={"alternative": 0}, headers=_h(alice)
+        f"/api/decisions/{now['id']}/use-plan{answer_query(now, 'use-plan')}",
+        json={"alternative": 0},
+        headers=_h(alice),
     )
     assert back.status_code == 200, back.text
     now = back.json()["state"]["decision"]
@@ -137,19 +146,26 @@ def test_pause_and_stop_refuse_approvals_until_a_supervisor_resumes(tokens: Any)
     assert client.post("/api/stop", headers=_h(alice)).status_code == 200
     halted = _state(client, alice)["state"]
     assert halted["halt"]["state"] == "stopped" and halted["halt"]["by"] == "alice"
-    r = client.post(f"/api/decisions/{d['id']}/approve", headers=_h(alice))
+    r = client.post(
+        f"/api/decisions/{d['id']}/approve{answer_query(d, 'approve')}", headers=_h(alice)
+    )
     assert r.status_code == 423 and "until a supervisor resumes" in r.json()["detail"]
     assert client.post("/api/resume", headers=_h(alice)).status_code == 403
     assert client.post("/api/resume", headers=_h(sue)).status_code == 200
     assert _state(client, alice)["state"]["halt"] is None
-    assert client.post(f"/api/decisions/{d['id']}/approve", headers=_h(alice)).status_code == 200
+    assert (
+        client.post(
+            f"/api/decisions/{d['id']}/approve{answer_query(d, 'approve')}", headers=_h(alice)
+        ).status_code
+        == 200
+    )
 
 
 def test_choices_that_do_not_fit_the_scene_say_why(tokens: Any) -> None:
     client = _client(tokens)
     alice = tokens[1]["alice"]
     d = _state(client, alice)["state"]["decision"]
-    client.post(f"/api/decisions/{d['id']}/approve", headers=_h(alice))
+    client.post(f"/api/decisions/{d['id']}/approve{answer_query(d, 'approve')}", headers=_h(alice))
     choices = {c["primitive"]: c for c in _state(client, alice)["state"]["decision"]["choices"]}
     assert choices["Reach(material)"]["ok"]
     assert not choices["Grasp"]["ok"] and "not at" in choices["Grasp"]["reason"]
@@ -162,7 +178,7 @@ def test_progress_is_said_in_plain_words(tokens: Any) -> None:
     client = _client(tokens)
     alice = tokens[1]["alice"]
     d = _state(client, alice)["state"]["decision"]
-    client.post(f"/api/decisions/{d['id']}/approve", headers=_h(alice))
+    client.post(f"/api/decisions/{d['id']}/approve{answer_query(d, 'approve')}", headers=_h(alice))
     state = _state(client, alice)["state"]
     p = state["progress"]
     assert (p["workpiece"], p["index"], p["of"]) == ("panel-1", 1, 2) and p["about"] >= p["step"]
@@ -208,7 +224,9 @@ def test_forgetting_what_the_shown_proposal_rests_on_changes_it(tokens: Any) -> 
     client = _client(tokens, taught=True)
     sue, alice = tokens[1]["sue"], tokens[1]["alice"]
     d = _state(client, alice)["state"]["decision"]
-    client.post(f"/api/decisions/{d['id']}/approve", headers=_h(alice))  # start the panel
+    client.post(
+        f"/api/decisions/{d['id']}/approve{answer_query(d, 'approve')}", headers=_h(alice)
+    )  # start the panel
     shown = _state(client, alice)["state"]["decision"]
     assert shown["kind"] == "choose" and shown["proposal"]["primitive"] == "Reach(material)"
     assert shown["proposal"]["plan"]  # planned with it, for one-click approval
@@ -269,7 +287,9 @@ def test_a_failed_step_is_said_with_its_reason(tokens: Any) -> None:
         ("approve", None),
     ):
         d = _state(client, alice)["state"]["decision"]
-        r = client.post(f"/api/decisions/{d['id']}/{verb}", json=body, headers=_h(alice))
+        r = client.post(
+            f"/api/decisions/{d['id']}/{verb}{answer_query(d, verb)}", json=body, headers=_h(alice)
+        )
         assert r.status_code == 200, r.text
     news = _state(client, alice)["state"]["news"]
     failed = [n for n in news if n["kind"] == "error"]

@@ -24,7 +24,7 @@ from apprentice.server.app import create_app
 from apprentice.server.users import UserStore
 from apprentice.site.file import write_site
 
-from builders import sheathing_teacher, two_panel_sheathing
+from builders import answer_query, sheathing_teacher, two_panel_sheathing
 
 Answer = tuple[str, str | None]
 ROOT = Path(__file__).resolve().parent.parent
@@ -47,10 +47,14 @@ def _state(client: TestClient, token: str) -> dict[str, Any]:
     return data
 
 
-def _answer(client: TestClient, token: str, decision: int, answer: Answer) -> dict[str, Any]:
+def _answer(
+    client: TestClient, token: str, decision: dict[str, Any], answer: Answer
+) -> dict[str, Any]:
     verb, choice = answer
     body = {"choice": choice} if choice is not None else None
-    path = f"/api/decisions/{decision}/{verb.replace('_', '-')}"
+    path = f"/api/decisions/{decision['id']}/{verb.replace('_', '-')}" + answer_query(
+        decision, verb
+    )
     r = client.post(path, headers=_h(token), json=body)
     assert r.status_code == 200, r.text
     data: dict[str, Any] = r.json()["state"]
@@ -78,7 +82,7 @@ def _teach(client: TestClient, token: str) -> tuple[list[Answer], list[str]]:
             else:
                 answer = ("approve", None)
         answers.append(answer)
-        state = _answer(client, token, d["id"], answer)
+        state = _answer(client, token, d, answer)
     return answers, kinds
 
 
@@ -128,7 +132,7 @@ def test_a_restarted_server_comes_back_on_the_same_pending_decision(
     first = server()
     state = _state(first, alice)
     for answer in answers[: stop + 1]:
-        state = _answer(first, alice, state["decision"]["id"], answer)
+        state = _answer(first, alice, state["decision"], answer)
     assert state["decision"]["kind"] == "plan"
     before = _state(first, alice)
     # The process dies here: nothing is flushed by hand; its journal lock goes with it.
@@ -139,7 +143,7 @@ def test_a_restarted_server_comes_back_on_the_same_pending_decision(
         _durable(before), sort_keys=True
     )
     for answer in answers[stop + 1 :]:
-        after = _answer(second, alice, after["decision"]["id"], answer)
+        after = _answer(second, alice, after["decision"], answer)
     assert after["job"]["done"]
     assert after["metrics"] == final["metrics"] and after["log_total"] == final["log_total"]
     assert _kb(kb_path) == _kb(reference_kb)
@@ -222,16 +226,19 @@ def test_serve_killed_with_sigkill_comes_back_on_the_same_decision(
         data: dict[str, Any] = httpx.get(f"{base}/api/state", headers=headers).json()["state"]
         return data
 
-    def answer(decision: int, given: Answer) -> None:
+    def answer(decision: dict[str, Any], given: Answer) -> None:
         verb, choice = given
         body = {"choice": choice} if choice is not None else None
-        r = httpx.post(f"{base}/api/decisions/{decision}/{verb}", headers=headers, json=body)
+        query = answer_query(decision, verb)
+        r = httpx.post(
+            f"{base}/api/decisions/{decision['id']}/{verb}{query}", headers=headers, json=body
+        )
         assert r.status_code == 200, r.text
 
     server = _start(args, port)
     try:
         for given in answers[: stop + 1]:
-            answer(state()["decision"]["id"], given)
+            answer(state()["decision"], given)
         before = state()
     finally:
         server.send_signal(signal.SIGKILL)
@@ -244,7 +251,7 @@ def test_serve_killed_with_sigkill_comes_back_on_the_same_decision(
             _durable(before), sort_keys=True
         )
         for given in answers[stop + 1 :]:
-            answer(state()["decision"]["id"], given)
+            answer(state()["decision"], given)
         assert state()["job"]["done"]
     finally:
         server.terminate()
@@ -276,12 +283,12 @@ def test_another_plan_survives_a_restart(tmp_path: Path, token: tuple[UserStore,
     while reaches < 2:
         d = state["decision"]
         if d["kind"] == "plan" and str(d["chosen"]).startswith("Reach"):
-            state = _answer(first, alice, d["id"], ("another_plan", None))
+            state = _answer(first, alice, d, ("another_plan", None))
             assert state["decision"]["plan"]["alternative"] == 1
             reaches += 1
             if reaches == 2:
                 break  # the alternative is on screen, not approved
-        state = _answer(first, alice, state["decision"]["id"], answers[position])
+        state = _answer(first, alice, state["decision"], answers[position])
         position += 1
     before = _state(first, alice)
     first.app.state.job.journal.journal.close()  # type: ignore[attr-defined]
@@ -295,6 +302,6 @@ def test_another_plan_survives_a_restart(tmp_path: Path, token: tuple[UserStore,
         _durable(before), sort_keys=True
     )
     for answer in answers[position:]:
-        after = _answer(second, alice, after["decision"]["id"], answer)
+        after = _answer(second, alice, after["decision"], answer)
     assert after["job"]["done"]
     assert _kb(kb_path) == _kb(reference_kb)

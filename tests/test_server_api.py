@@ -30,7 +30,7 @@ from apprentice.sequencing.teacher import SimulatedCoworker, Teacher
 from apprentice.server.app import create_app
 from apprentice.server.users import UserStore
 
-from builders import sheathing_teacher, two_panel_sheathing
+from builders import answer_query, sheathing_teacher, two_panel_sheathing
 
 STATE_CHANGING = {"POST", "PUT", "PATCH", "DELETE"}
 WRONG_TOKENS = ("nope", "ap_0123456789abcdef_" + "x" * 43)
@@ -222,9 +222,15 @@ def test_a_second_approval_of_the_same_decision_is_a_conflict(
     caplog.set_level(logging.INFO, logger="apprentice.server")
     decision = _state(client, tokens["alice"])["state"]["decision"]
     assert decision["kind"] == "target"
-    first = client.post(f"/api/decisions/{decision['id']}/approve", headers=_h(tokens["alice"]))
+    first = client.post(
+        f"/api/decisions/{decision['id']}/approve{answer_query(decision, 'approve')}",
+        headers=_h(tokens["alice"]),
+    )
     assert first.status_code == 200
-    second = client.post(f"/api/decisions/{decision['id']}/approve", headers=_h(tokens["bob"]))
+    second = client.post(
+        f"/api/decisions/{decision['id']}/approve{answer_query(decision, 'approve')}",
+        headers=_h(tokens["bob"]),
+    )
     assert second.status_code == 409
     detail = second.json()["detail"]
     assert f"decision {decision['id']} was already taken by alice" in detail
@@ -239,14 +245,17 @@ def test_racing_approvals_take_the_decision_once(
     client: TestClient, users: tuple[UserStore, dict[str, str]]
 ) -> None:
     tokens = users[1]
-    decision = _state(client, tokens["alice"])["state"]["decision"]["id"]
+    d = _state(client, tokens["alice"])["state"]["decision"]
+    decision = d["id"]
     codes: list[int] = []
     barrier = threading.Barrier(6)
 
     def approve(token: str) -> None:
         barrier.wait()
         codes.append(
-            client.post(f"/api/decisions/{decision}/approve", headers=_h(token)).status_code
+            client.post(
+                f"/api/decisions/{decision}/approve{answer_query(d)}", headers=_h(token)
+            ).status_code
         )
 
     threads = [
@@ -266,18 +275,23 @@ def test_actions_are_recorded_with_who_took_them(
 ) -> None:
     tokens = users[1]
     d = _state(client, tokens["alice"])["state"]["decision"]
-    client.post(f"/api/decisions/{d['id']}/approve", headers=_h(tokens["alice"]))
+    client.post(
+        f"/api/decisions/{d['id']}/approve{answer_query(d, 'approve')}", headers=_h(tokens["alice"])
+    )
     d = _state(client, tokens["alice"])["state"]["decision"]
     assert d["kind"] == "choose" and d["proposal"] is None
     r = client.post(
-        f"/api/decisions/{d['id']}/demonstrate",
+        f"/api/decisions/{d['id']}/demonstrate{answer_query(d, 'demonstrate')}",
         headers=_h(tokens["bob"]),
         json={"choice": "Reach(material)", "parameters": {"component": "osb-2"}},
     )
     assert r.status_code == 200, r.text
     plan = r.json()["state"]["decision"]
     assert plan["kind"] == "plan" and plan["parameters"]["component"] == "osb-2"
-    r = client.post(f"/api/decisions/{plan['id']}/approve", headers=_h(tokens["alice"]))
+    r = client.post(
+        f"/api/decisions/{plan['id']}/approve{answer_query(plan, 'approve')}",
+        headers=_h(tokens["alice"]),
+    )
     state = r.json()["state"]
     line = state["log"][-1]
     assert line["primitive"] == "Reach(material)" and line["by"] == "bob"
@@ -297,7 +311,7 @@ def test_bad_parameters_are_refused_and_leave_the_decision_pending(
 ) -> None:
     token = users[1]["alice"]
     d = _state(client, token)["state"]["decision"]
-    client.post(f"/api/decisions/{d['id']}/approve", headers=_h(token))
+    client.post(f"/api/decisions/{d['id']}/approve{answer_query(d, 'approve')}", headers=_h(token))
     d = _state(client, token)["state"]["decision"]
     assert d["material"]["available"] == ["osb-1", "osb-2"]
     for body in (
@@ -307,10 +321,18 @@ def test_bad_parameters_are_refused_and_leave_the_decision_pending(
         {"choice": "Nail"},
         {"choice": "not a primitive!"},
     ):
-        r = client.post(f"/api/decisions/{d['id']}/demonstrate", headers=_h(token), json=body)
+        r = client.post(
+            f"/api/decisions/{d['id']}/demonstrate{answer_query(d, 'demonstrate')}",
+            headers=_h(token),
+            json=body,
+        )
         assert r.status_code == 400, (body, r.text)
         assert _state(client, token)["state"]["decision"]["id"] == d["id"]
-    r = client.post(f"/api/decisions/{d['id']}/reject", headers=_h(token), json={"choice": "Grasp"})
+    r = client.post(
+        f"/api/decisions/{d['id']}/reject{answer_query(d, 'reject')}",
+        headers=_h(token),
+        json={"choice": "Grasp"},
+    )
     assert r.status_code == 400 and "no proposal" in r.json()["detail"]
 
 
@@ -319,28 +341,32 @@ def test_plans_another_plan_and_cancel(
 ) -> None:
     token = users[1]["alice"]
     d = _state(client, token)["state"]["decision"]
-    d = client.post(f"/api/decisions/{d['id']}/approve", headers=_h(token)).json()["state"][
-        "decision"
-    ]
     d = client.post(
-        f"/api/decisions/{d['id']}/demonstrate",
+        f"/api/decisions/{d['id']}/approve{answer_query(d, 'approve')}", headers=_h(token)
+    ).json()["state"]["decision"]
+    d = client.post(
+        f"/api/decisions/{d['id']}/demonstrate{answer_query(d, 'demonstrate')}",
         headers=_h(token),
         json={"choice": "Reach(material)"},
     ).json()["state"]["decision"]
     assert d["kind"] == "plan" and d["plan"]["alternative"] == 0
     assert len(d["plan"]["tool_path"]) == 4
-    d = client.post(f"/api/decisions/{d['id']}/another-plan", headers=_h(token)).json()["state"][
-        "decision"
-    ]
+    d = client.post(
+        f"/api/decisions/{d['id']}/another-plan{answer_query(d, 'another-plan')}", headers=_h(token)
+    ).json()["state"]["decision"]
     assert d["kind"] == "plan" and d["plan"]["alternative"] == 1
-    d = client.post(f"/api/decisions/{d['id']}/cancel", headers=_h(token)).json()["state"][
-        "decision"
-    ]
+    d = client.post(
+        f"/api/decisions/{d['id']}/cancel{answer_query(d, 'cancel')}", headers=_h(token)
+    ).json()["state"]["decision"]
     assert d["kind"] == "choose"
     d = client.post(
-        f"/api/decisions/{d['id']}/demonstrate", headers=_h(token), json={"choice": "Grasp"}
+        f"/api/decisions/{d['id']}/demonstrate{answer_query(d, 'demonstrate')}",
+        headers=_h(token),
+        json={"choice": "Grasp"},
     ).json()["state"]["decision"]
-    r = client.post(f"/api/decisions/{d['id']}/another-plan", headers=_h(token))
+    r = client.post(
+        f"/api/decisions/{d['id']}/another-plan{answer_query(d, 'another-plan')}", headers=_h(token)
+    )
     assert r.status_code == 422 and r.json()["kind"] == "no_alternative"
     assert _state(client, token)["state"]["decision"]["id"] == d["id"]
 
@@ -350,11 +376,15 @@ def test_reselect_target(client: TestClient, users: tuple[UserStore, dict[str, s
     d = _state(client, token)["state"]["decision"]
     assert d["options"] == ["panel-1", "panel-2"]
     r = client.post(
-        f"/api/decisions/{d['id']}/reselect-target", headers=_h(token), json={"target": "nowhere"}
+        f"/api/decisions/{d['id']}/reselect-target{answer_query(d, 'reselect-target')}",
+        headers=_h(token),
+        json={"target": "nowhere"},
     )
     assert r.status_code == 400
     r = client.post(
-        f"/api/decisions/{d['id']}/reselect-target", headers=_h(token), json={"target": "panel-2"}
+        f"/api/decisions/{d['id']}/reselect-target{answer_query(d, 'reselect-target')}",
+        headers=_h(token),
+        json={"target": "panel-2"},
     )
     assert r.status_code == 200
     assert r.json()["state"]["scene"]["current"] == "panel-2"
@@ -371,16 +401,23 @@ def _teach_over_rest(client: TestClient, token: str, teacher: Teacher) -> dict[s
             session = job.session
             coworker = SimulatedCoworker(teacher).attach(session)
         if d["kind"] in ("target", "plan"):
-            r = client.post(f"/api/decisions/{d['id']}/approve", headers=_h(token))
+            r = client.post(
+                f"/api/decisions/{d['id']}/approve{answer_query(d, 'approve')}", headers=_h(token)
+            )
         else:
             step = coworker.next_step(job.session.pending)
             if d["proposal"] is None or d["proposal"]["primitive"] != step:
                 verb = "demonstrate" if d["proposal"] is None else "reject"
                 r = client.post(
-                    f"/api/decisions/{d['id']}/{verb}", headers=_h(token), json={"choice": step}
+                    f"/api/decisions/{d['id']}/{verb}{answer_query(d, verb)}",
+                    headers=_h(token),
+                    json={"choice": step},
                 )
             else:
-                r = client.post(f"/api/decisions/{d['id']}/approve", headers=_h(token))
+                r = client.post(
+                    f"/api/decisions/{d['id']}/approve{answer_query(d, 'approve')}",
+                    headers=_h(token),
+                )
         assert r.status_code == 200, r.text
         state = r.json()["state"]
     return state
@@ -420,10 +457,13 @@ def test_supervisor_switches_auto_approval(
         d = state["decision"]
         step = coworker.next_step(job.session.pending) if d["kind"] == "choose" else None
         if step is None or (d["proposal"] and d["proposal"]["primitive"] == step):
-            r = client.post(f"/api/decisions/{d['id']}/approve", headers=_h(tokens["alice"]))
+            r = client.post(
+                f"/api/decisions/{d['id']}/approve{answer_query(d, 'approve')}",
+                headers=_h(tokens["alice"]),
+            )
         else:
             r = client.post(
-                f"/api/decisions/{d['id']}/demonstrate",
+                f"/api/decisions/{d['id']}/demonstrate{answer_query(d, 'demonstrate')}",
                 headers=_h(tokens["alice"]),
                 json={"choice": coworker.next_step(job.session.pending)},
             )
@@ -434,9 +474,9 @@ def test_supervisor_switches_auto_approval(
     state = r.json()["state"]
     d = state["decision"]
     assert d["kind"] == "target"
-    state = client.post(f"/api/decisions/{d['id']}/approve", headers=_h(tokens["alice"])).json()[
-        "state"
-    ]
+    state = client.post(
+        f"/api/decisions/{d['id']}/approve{answer_query(d, 'approve')}", headers=_h(tokens["alice"])
+    ).json()["state"]
     # Reaching, grasping and placing were learned; only the irreversible Nail plans
     # (and the target confirmations) still need a person.
     d = state["decision"]
@@ -504,7 +544,10 @@ def test_websocket_broadcasts_every_decision(
             assert ws.receive_json()["type"] == "hello"
             first = ws.receive_json()
         d = first["state"]["decision"]
-        r = client.post(f"/api/decisions/{d['id']}/approve", headers=_h(tokens["alice"]))
+        r = client.post(
+            f"/api/decisions/{d['id']}/approve{answer_query(d, 'approve')}",
+            headers=_h(tokens["alice"]),
+        )
         version = r.json()["version"]
         for ws in (viewer, bob):
             message = ws.receive_json()
@@ -535,7 +578,7 @@ def test_several_sites_run_one_after_another(users: tuple[UserStore, dict[str, s
     r = client.get("/api/site", params={"index": 0}, headers=_h(token))
     assert r.json()["name"] == "sheathing-2" and len(r.json()["targets"]) == 2
     assert client.get("/api/site", params={"index": 5}, headers=_h(token)).status_code == 404
-    r = client.post("/api/decisions/1/approve", headers=_h(token))
+    r = client.post("/api/decisions/1/approve?version=0", headers=_h(token))
     assert r.status_code == 409 and "finished" in r.json()["detail"]
 
 

@@ -73,7 +73,11 @@ class ServedJournal:
             self.journal.add_answer(site, answer)
 
     def save_decision(
-        self, number: int | None, site: int, shown_before: Mapping[str, int] | None = None
+        self,
+        number: int | None,
+        site: int,
+        shown_before: Mapping[str, int] | None = None,
+        version: int = 0,
     ) -> None:
         """Keep the decision number the pages know and, when the pending plan replaced
         another ("another plan", "use plan"), which plan was shown before it
@@ -86,6 +90,7 @@ class ServedJournal:
                 "last_step": self.journal.last_step(),
                 "answers": len(self.journal.open_answers(site)),
                 "shown_before": dict(shown_before) if shown_before else None,
+                "version": version,
             },
         )
 
@@ -107,6 +112,14 @@ class ServedJournal:
         saved, same = served
         number = int(saved["decision"])
         return number if same else number + 1
+
+    def restored_version(self, site: int) -> int:
+        """The restored decision's version as saved (0 when it is a new decision): an
+        answer given at a version shown before the restart is checked against it."""
+        served = self._saved_served(site)
+        if served is None or not served[1]:
+            return 0
+        return int(served[0].get("version") or 0)
 
     def restored_shown_before(self, site: int) -> dict[str, int] | None:
         """The plan shown before the pending one, as saved; None when nothing was saved

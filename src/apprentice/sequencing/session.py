@@ -238,6 +238,28 @@ class Session(MotionExecution, UpperLayer, TransitLayer):
         finally:
             self._upper.material = material  # _request picks a material: not yet
         self._preview = (pending.id, request, plan)
+        self._preview_rejected = []
+        return plan
+
+    def another_preview(self, decision: int | None = None) -> Plan:
+        """Another plan for the pending proposal's preview (one that differs from every
+        plan previewed for it so far); approving the proposal then runs this one.
+
+        Raises PlanningError ('no_alternative') when none is left (the previewed plan
+        stays), InvalidChoiceError when no plan was previewed for this decision.
+        """
+        pending = self._expect(decision, "choose")
+        preview = self._preview
+        if preview is None or preview[0] != pending.id:
+            raise InvalidChoiceError(
+                "no plan is shown with this proposal: approve it, then ask for another plan",
+                ["approve"],
+            )
+        _, request, shown = preview
+        rejected = [*self._preview_rejected, shown]
+        plan = self.twin.plan(request, rejected=rejected)
+        self._preview_rejected = rejected
+        self._preview = (pending.id, request, plan)
         return plan
 
     def another_plan(self, *, by: str = "co-worker", decision: int | None = None) -> None:

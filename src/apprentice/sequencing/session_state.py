@@ -155,6 +155,8 @@ class SessionState:
         self._handler_options: tuple[str, ...] | None = None
         # The plan planned for a proposal before it was approved (see preview_proposal).
         self._preview: tuple[int, MotionRequest, Plan] | None = None
+        # The plans previewed before it for the same proposal ("another plan").
+        self._preview_rejected: list[Plan] = []
         # Why the last chosen step was refused just before it ran (shown on the next ask).
         self._refused: str | None = None
         # (scene, layer, option -> failed precondition or None): checked once per scene.

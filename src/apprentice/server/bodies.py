@@ -1,10 +1,10 @@
-"""The request bodies (and the decision-version query parameter) of the operator app."""
+"""The request bodies (and the decision version and plan hash) of the operator app."""
 
 from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from fastapi import Query
+from fastapi import Depends, HTTPException, Query, Request
 from pydantic import BaseModel, Field
 
 
@@ -30,8 +30,55 @@ class ForgetBody(BaseModel):
     coworker: str | None = Field(default=None, description="only what this co-worker taught")
 
 
-Version = Annotated[
-    int | None, Query(description="the decision's version as shown (409 if it changed since)")
+def required_version(
+    request: Request,
+    version: Annotated[
+        int | None,
+        Query(description='the decision\'s version as shown (or If-Match: "<version>")'),
+    ] = None,
+) -> int:
+    """The decision version the operator saw: ``If-Match`` or ``?version=``.
+
+    An acting route never guesses it: without one the answer is 428 (the page
+    must say which version it shows), and the job answers 409 when the decision
+    changed since (naming what changed).
+    """
+    header = request.headers.get("if-match")
+    if header is not None:
+        text = header.strip()
+        if text.startswith("W/"):
+            text = text[2:]
+        text = text.strip('"')
+        try:
+            from_header = int(text)
+        except ValueError:
+            raise HTTPException(
+                400, f"If-Match must be the decision version in quotes, not {header!r}"
+            ) from None
+        if version is not None and version != from_header:
+            raise HTTPException(
+                400, f"If-Match {from_header} and ?version={version} name different versions"
+            )
+        return from_header
+    if version is None:
+        raise HTTPException(
+            428,
+            'name the decision version you saw (If-Match: "<version>" or ?version=<version>): '
+            "nothing is approved that the operator may not have seen",
+        )
+    return version
+
+
+#: The decision version an acting route answers (required: 428 without one).
+Version = Annotated[int, Depends(required_version)]
+#: The content hash of the plan an approval is for (``decision.plan.hash``).
+PlanHash = Annotated[
+    str | None,
+    Query(
+        alias="plan",
+        max_length=64,
+        description="the shown plan's content hash (required to approve a plan: 428 without)",
+    ),
 ]
 
 

@@ -35,7 +35,7 @@ from apprentice.sequencing.session import PendingDecision, Session, StepJournal
 from apprentice.server.cell_view import CellView
 from apprentice.server.job_controls import JobControls
 from apprentice.server.job_types import ActionError, Snapshot, _now, _Taken
-from apprentice.server.job_views import JobViews
+from apprentice.server.job_views import JobViews, content_hash
 from apprentice.server.plain import say_step
 from apprentice.server.users import User
 from apprentice.site.model import Site
@@ -147,11 +147,14 @@ class Job(JobControls, JobViews):
         self.cell_view: CellView | None = None
         self._cell_index = -1
         self._plan_previews: dict[int, dict[str, Any] | None] = {}
+        #: set by another plan / an earlier plan: the next pending decision keeps the number
+        self._same_decision: str | None = None
         self._start_next()
         if journal is not None and self.decision_id is not None:
             restored = journal.restored_decision(self.site_index)
             if restored is not None:
                 self.decision_seq = self.decision_id = restored
+                self.decision_version = journal.restored_version(self.site_index)
             self._restore_shown_before(journal)
 
     def _shown_before(self) -> dict[str, int] | None:
@@ -226,6 +229,15 @@ class Job(JobControls, JobViews):
     def _sync_pending(self) -> None:
         pending = self.session.pending if self.session is not None else None
         key = None if pending is None else (self.site_index, pending.id)
+        same, self._same_decision = self._same_decision, None
+        if key != self._pending_key and same is not None and pending is not None:
+            # Another plan for the same choice: the decision the pages show goes on,
+            # at its next version (an approval of the plan shown before is refused).
+            self._pending_key = key
+            self.decision_version += 1
+            self.version_note = same
+            self._decision_print = None
+            return
         if key != self._pending_key:
             self._pending_key = key
             self.decision_version = 0
@@ -300,7 +312,15 @@ class Job(JobControls, JobViews):
         target: str | None = None,
         version: int | None = None,
         alternative: int | None = None,
+        plan_hash: str | None = None,
     ) -> Snapshot:
+        """Answer decision ``decision`` at ``version`` (the one the person saw).
+
+        Without a version the answer is 428, on another version 409 naming what
+        changed; approving a plan also needs the plan's content hash
+        (``plan_hash``, the ``hash`` of the plan shown), so a person approves
+        exactly the motion they saw.
+        """
         with self.lock:
             entry: dict[str, Any] = {
                 "time": _now(),
@@ -318,7 +338,17 @@ class Job(JobControls, JobViews):
             if parameters:
                 entry["parameters"] = dict(parameters)
             try:
-                self._act(user, verb, decision, choice, parameters, target, version, alternative)
+                self._act(
+                    user,
+                    verb,
+                    decision,
+                    choice,
+                    parameters,
+                    target,
+                    version,
+                    alternative,
+                    plan_hash,
+                )
             except ActionError as error:
                 entry.update(result="refused", status=error.status, message=str(error))
                 self._note(entry)
@@ -355,6 +385,7 @@ class Job(JobControls, JobViews):
         target: str | None,
         version: int | None = None,
         alternative: int | None = None,
+        plan_hash: str | None = None,
     ) -> None:
         if self.halt is not None:
             halt = self.halt
@@ -389,7 +420,14 @@ class Job(JobControls, JobViews):
             changed = self._what_changed(decision)
             raise ActionError(409, message, pending=current, changed=changed)
         self.snapshot()  # the version below is the one every page was last sent
-        if version is not None and version != self.decision_version:
+        if version is None:
+            raise ActionError(
+                428,
+                f"name the version of decision {decision} you saw "
+                f"(If-Match or ?version=; it is {self.decision_version} now)",
+                pending=current,
+            )
+        if version != self.decision_version:
             raise ActionError(
                 409,
                 f"decision {decision} changed after you saw it ({self.version_note}); "
@@ -401,6 +439,7 @@ class Job(JobControls, JobViews):
                     "what": self.version_note,
                 },
             )
+        self._check_plan_hash(verb, pending, decision, plan_hash)
         by = user.name
         engine = pending.id
         steps_before = session.steps
@@ -409,6 +448,9 @@ class Job(JobControls, JobViews):
                 session.approve(by=by, decision=engine)
             elif verb == "approve_with_plan":
                 self._approve_with_plan(session, pending, by)
+            elif verb == "another_plan" and pending.kind == "choose":
+                self._another_preview(session, pending, user)
+                return
             elif verb == "another_plan":
                 session.another_plan(by=by, decision=engine)
             elif verb == "use_plan":
@@ -435,11 +477,16 @@ class Job(JobControls, JobViews):
             raise ActionError(422, str(error), kind=error.kind, pending=current) from None
         except InvalidChoiceError as error:
             raise ActionError(400, str(error), error.valid, pending=current) from None
-        self.taken[decision] = _Taken(user.name, verb, _now())
-        if verb in ("another_plan", "use_plan") and pending.plan is not None:
+        replanned = verb in ("another_plan", "use_plan")
+        if replanned:
+            # The same decision with another plan: its number stays, its version moves on.
+            self._same_decision = f"{user.name} {VERB_WORDS[verb]}"
+        else:
+            self.taken[decision] = _Taken(user.name, verb, _now())
+        if replanned and pending.plan is not None:
             self.previous_plans.clear()
             self.previous_plans[decision] = self._plan_json(pending)
-        elif verb not in ("another_plan", "use_plan"):
+        elif not replanned:
             self.previous_plans.clear()
         while len(self.taken) > TAKEN_KEEP:
             self.taken.popitem(last=False)
@@ -449,7 +496,59 @@ class Job(JobControls, JobViews):
         self._auto_current()
         if self.journal is not None:
             self._sync_pending()
-            self.journal.save_decision(self.decision_id, self.site_index, self._shown_before())
+            self.snapshot()  # the version of the decision now pending, as the pages see it
+            self.journal.save_decision(
+                self.decision_id, self.site_index, self._shown_before(), self.decision_version
+            )
+
+    def _another_preview(self, session: Session, pending: PendingDecision, user: User) -> None:
+        """Another plan shown with a proposal (before it is approved): the decision stays
+        pending at its next version; approving it with its plan runs the new plan."""
+        if self.preview_plan is None:
+            raise ActionError(
+                409,
+                "no plan is shown with this proposal (it does not move an arm)",
+                ["approve", "reject", "demonstrate"],
+            )
+        self.preview_plan = session.another_preview(decision=pending.id)
+        self.decision_version += 1
+        self.version_note = f"{user.name} {VERB_WORDS['another_plan']}"
+        self._decision_print = None
+
+    def _check_plan_hash(
+        self, verb: Verb, pending: PendingDecision, decision: int, plan_hash: str | None
+    ) -> None:
+        """An approval of a motion names the plan it approves by its content hash."""
+        if verb == "approve" and pending.kind == "plan" and pending.plan is not None:
+            shown: Plan | None = pending.plan
+        elif verb == "approve_with_plan":
+            shown = self.preview_plan
+        else:
+            return
+        if shown is None:
+            return  # approve_with_plan without a plan is refused by its own check
+        expected = content_hash(shown)
+        if plan_hash is None:
+            raise ActionError(
+                428,
+                f"name the plan you approve (?plan=<hash>): decision {decision} shows "
+                f"plan {expected}",
+                pending=decision,
+                plan=expected,
+            )
+        if plan_hash != expected:
+            raise ActionError(
+                409,
+                f"decision {decision} shows plan {expected}, not the plan {plan_hash} you "
+                "approved: look at it again",
+                pending=decision,
+                plan=expected,
+                changed={
+                    "decision": decision,
+                    "version": self.decision_version,
+                    "what": "the plan shown changed",
+                },
+            )
 
     def _approve_with_plan(self, session: Session, pending: PendingDecision, by: str) -> None:
         """Approve a proposal and the plan shown with it, as one confirmation.

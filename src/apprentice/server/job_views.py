@@ -10,6 +10,7 @@ what the pages were shown (decision versions, cached previews, the cell view).
 from __future__ import annotations
 
 import collections
+import hashlib
 import json
 import threading
 from typing import Any
@@ -30,6 +31,23 @@ from apprentice.twin.world import WorldState
 #: Log lines and per-workpiece rows sent with every state broadcast (clients fetch the rest).
 LOG_TAIL = 40
 WORKPIECE_TAIL = 3
+
+
+def content_hash(plan: Plan) -> str:
+    """What an approval of ``plan`` names: a hash of its content (device, component,
+    path, timing and joint motion), so an approval is for exactly the motion shown."""
+    content = {
+        **plan.summary(),
+        "device": plan.request.device,
+        "component": plan.request.component,
+        "instance": plan.request.instance,
+        "tool_path": [p.as_list() for p in plan.tool_path],
+        "times": list(plan.times),
+        "joint_names": list(plan.joint_names),
+        "joint_trajectory": [list(q) for q in plan.joint_trajectory],
+    }
+    text = json.dumps(content, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def _pose(p: Pose) -> list[float]:
@@ -265,6 +283,9 @@ class JobViews:
                 if self.preview_plan is not None:
                     data["proposal"]["plan"] = self._plan_dict(self.preview_plan)
                     verbs.insert(0, "approve_with_plan")
+                    verbs.append("another_plan")  # every proposal that moves an arm
+        if pending.kind == "plan" and pending.plan is not None:
+            data["plan"]["hash"] = content_hash(pending.plan)
         if pending.kind == "plan":
             data["previous_plans"] = list(self.previous_plans.values())
             if self.previous_plans:
@@ -314,6 +335,7 @@ class JobViews:
             "joint_names": list(plan.joint_names),
             "joint_trajectory": [list(q) for q in plan.joint_trajectory],
         }
+        data["hash"] = content_hash(plan)
         return data
 
     def _plan_json(self, pending: PendingDecision) -> dict[str, Any]:

@@ -14,7 +14,7 @@ from apprentice.server.routes.common import run_action
 
 def register_plan_routes(app: FastAPI, job: Job, hub: Hub) -> None:
     @app.post("/api/decisions/{decision}/another-plan", tags=["act"])
-    async def another_plan(decision: int, user: Operator, version: Version = None) -> Response:
+    async def another_plan(decision: int, user: Operator, version: Version) -> Response:
         return await run_action(
             hub, lambda: job.act(user, "another_plan", decision, version=version)
         )
@@ -24,9 +24,7 @@ def register_plan_routes(app: FastAPI, job: Job, hub: Hub) -> None:
         tags=["act"],
         summary="Go back to a plan shown before for this choice (it is offered again)",
     )
-    async def use_plan(
-        decision: int, body: PlanBody, user: Operator, version: Version = None
-    ) -> Response:
+    async def use_plan(decision: int, body: PlanBody, user: Operator, version: Version) -> Response:
         return await run_action(
             hub,
             lambda: job.act(
