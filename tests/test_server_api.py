@@ -69,6 +69,11 @@ def _h(token: str) -> dict[str, str]:
     return {"Authorization": f"Bearer {token}"}
 
 
+def _ws(token: str) -> list[str]:
+    """The subprotocols a page offers: the token travels in the header, not the URL."""
+    return ["apprentice.v1", f"apprentice.token.{token}"]
+
+
 def _state(client: TestClient, token: str) -> dict[str, Any]:
     r = client.get("/api/state", headers=_h(token))
     assert r.status_code == 200, r.text
@@ -181,19 +186,32 @@ def test_websocket_needs_a_token_and_a_same_origin(
 ) -> None:
     ws_routes = [r for r in _app(client).routes if isinstance(r, APIWebSocketRoute)]
     assert [r.path for r in ws_routes] == ["/ws"]
-    for url in ("/ws", f"/ws?token={WRONG_TOKENS[0]}", f"/ws?token={WRONG_TOKENS[1]}"):
-        with pytest.raises(WebSocketDisconnect) as refused, client.websocket_connect(url):
+    for offered in ([], _ws(WRONG_TOKENS[0]), _ws(WRONG_TOKENS[1])):
+        with (
+            pytest.raises(WebSocketDisconnect) as refused,
+            client.websocket_connect("/ws", subprotocols=offered),
+        ):
             pass
         assert refused.value.code == 1008
     token = users[1]["val"]
+    # A token in the URL is refused even when it is right (URLs end up in logs).
+    with (
+        pytest.raises(WebSocketDisconnect) as refused,
+        client.websocket_connect(f"/ws?token={token}"),
+    ):
+        pass
+    assert refused.value.code == 1008 and "subprotocol" in (refused.value.reason or "")
     with (
         pytest.raises(WebSocketDisconnect),
-        client.websocket_connect(f"/ws?token={token}", headers={"Origin": "http://evil.example"}),
+        client.websocket_connect(
+            "/ws", subprotocols=_ws(token), headers={"Origin": "http://evil.example"}
+        ),
     ):
         pass
     with client.websocket_connect(
-        f"/ws?token={token}", headers={"Origin": "http://testserver"}
+        "/ws", subprotocols=_ws(token), headers={"Origin": "http://testserver"}
     ) as ws:
+        assert ws.accepted_subprotocol == "apprentice.v1"
         assert ws.receive_json() == {"type": "hello", "user": {"name": "val", "role": "viewer"}}
         assert ws.receive_json()["type"] == "state"
 
@@ -206,11 +224,13 @@ def test_explicit_allowed_origins(users: tuple[UserStore, dict[str, str]]) -> No
     token = users[1]["alice"]
     with (
         pytest.raises(WebSocketDisconnect),
-        client.websocket_connect(f"/ws?token={token}", headers={"Origin": "http://testserver"}),
+        client.websocket_connect(
+            "/ws", subprotocols=_ws(token), headers={"Origin": "http://testserver"}
+        ),
     ):
         pass
     with client.websocket_connect(
-        f"/ws?token={token}", headers={"Origin": "https://site-pc:8443"}
+        "/ws", subprotocols=_ws(token), headers={"Origin": "https://site-pc:8443"}
     ) as ws:
         assert ws.receive_json()["type"] == "hello"
 
@@ -537,8 +557,8 @@ def test_websocket_broadcasts_every_decision(
 ) -> None:
     tokens = users[1]
     with (
-        client.websocket_connect(f"/ws?token={tokens['val']}") as viewer,
-        client.websocket_connect(f"/ws?token={tokens['bob']}") as bob,
+        client.websocket_connect("/ws", subprotocols=_ws(tokens["val"])) as viewer,
+        client.websocket_connect("/ws", subprotocols=_ws(tokens["bob"])) as bob,
     ):
         for ws in (viewer, bob):
             assert ws.receive_json()["type"] == "hello"

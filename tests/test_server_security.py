@@ -57,11 +57,15 @@ def _wrong_secret(token: str) -> str:
     return prefix + ("A" * 43 if not token.endswith("A" * 43) else "B" * 43)
 
 
-def test_failed_sign_ins_are_limited_per_user_id(
+def _ws_token(token: str) -> list[str]:
+    return ["apprentice.v1", f"apprentice.token.{token}"]
+
+
+def test_failed_sign_ins_are_limited_per_user_id_and_address_but_a_right_token_is_served(
     app: FastAPI, store: tuple[UserStore, dict[str, str]]
 ) -> None:
     clock = Clock()
-    app.state.sign_in_limiter = SignInLimiter(per_id=3, per_address=100, window=60, clock=clock)
+    app.state.sign_in_limiter = SignInLimiter(per_key=3, per_address=100, window=60, clock=clock)
     client = TestClient(app)
     alice = store[1]["alice"]
     for _ in range(3):
@@ -69,18 +73,20 @@ def test_failed_sign_ins_are_limited_per_user_id(
     refused = client.get("/api/me", headers=_h(_wrong_secret(alice)))
     assert refused.status_code == 429
     assert 1 <= int(refused.headers["Retry-After"]) <= 60
-    # While the id is locked, even its right token waits (guessing must not go on) ...
-    assert client.get("/api/me", headers=_h(alice)).status_code == 429
-    # ... other ids are not affected ...
-    assert client.get("/api/me", headers=_h(store[1]["val"])).status_code == 200
-    # ... and after the window the right token signs in again.
-    clock.now += 61
-    assert client.get("/api/me", headers=_h(alice)).status_code == 200
+    # While (alice's id, this address) is limited, her right token is still served ...
+    me = client.get("/api/me", headers=_h(alice))
+    assert me.status_code == 200 and me.json()["name"] == "alice"
+    # ... it clears that count, and other addresses were never limited.
+    assert client.get("/api/me", headers=_h(_wrong_secret(alice))).status_code == 401
+    other = TestClient(app, client=("198.51.100.7", 4000))
+    assert other.get("/api/me", headers=_h(_wrong_secret(alice))).status_code == 401
 
 
-def test_failed_sign_ins_are_limited_per_client_address(app: FastAPI) -> None:
+def test_failed_sign_ins_are_limited_per_client_address(
+    app: FastAPI, store: tuple[UserStore, dict[str, str]]
+) -> None:
     clock = Clock()
-    app.state.sign_in_limiter = SignInLimiter(per_id=100, per_address=4, window=30, clock=clock)
+    app.state.sign_in_limiter = SignInLimiter(per_key=100, per_address=4, window=30, clock=clock)
     attacker = TestClient(app, client=("203.0.113.9", 4000))
     for i in range(4):  # a different made-up id every time: only the address adds up
         token = f"ap_{i:016x}_" + "x" * 43
@@ -89,15 +95,76 @@ def test_failed_sign_ins_are_limited_per_client_address(app: FastAPI) -> None:
     assert refused.status_code == 429 and int(refused.headers["Retry-After"]) <= 30
     with (
         pytest.raises(WebSocketDisconnect) as closed,
-        attacker.websocket_connect("/ws?token=nope"),
+        attacker.websocket_connect("/ws", subprotocols=_ws_token("nope")),
     ):
         pass
     assert closed.value.code == 1013
-    # Another address is not affected.
+    # A right token from the same address is served; another address is not affected.
+    assert attacker.get("/api/me", headers=_h(store[1]["val"])).status_code == 200
     other = TestClient(app, client=("198.51.100.7", 4000))
     assert other.get("/api/me", headers=_h("nope")).status_code == 401
     clock.now += 31
     assert attacker.get("/api/me", headers=_h("nope")).status_code == 401
+
+
+def test_after_61_junk_tokens_a_supervisor_still_signs_in_and_stops(tmp_path: Path) -> None:
+    """Junk from the operators' address (made-up ids, and wrong secrets of the very
+    supervisor's id) must not keep a valid token from Stop."""
+    users = UserStore(tmp_path / "users.json")
+    sue = users.add("sue", "supervisor")
+    ana = users.add("ana", "operator")
+    app = create_app([two_panel_sheathing()], open_kb(None), users)  # the default limits
+    tablet = TestClient(app, client=("10.0.0.23", 5000))
+    codes = []
+    for i in range(61):
+        junk = _wrong_secret(sue) if i % 2 else f"ap_{i:016x}_" + "J" * 43
+        codes.append(tablet.get("/api/me", headers=_h(junk)).status_code)
+    assert set(codes) == {401, 429} and codes[-1] == 429  # the junk was limited
+    me = tablet.get("/api/me", headers=_h(sue))  # first use of the token: a full check
+    assert me.status_code == 200 and me.json()["role"] == "supervisor"
+    stop = tablet.post("/api/stop", headers=_h(sue))
+    assert stop.status_code == 200, stop.text
+    assert stop.json()["state"]["halt"]["state"] == "stopped"
+    assert tablet.get("/api/me", headers=_h(ana)).status_code == 200
+    assert tablet.get("/api/me", headers=_h("ap_" + "0" * 16 + "_" + "J" * 43)).status_code == 429
+
+
+def test_forwarded_addresses_only_from_the_allowed_proxies(
+    app: FastAPI, store: tuple[UserStore, dict[str, str]]
+) -> None:
+    """X-Forwarded-For from loopback is not believed unless --forwarded-allow-ips says so."""
+    import socket
+    import threading
+
+    import httpx
+
+    pytest.importorskip("uvicorn")
+    import uvicorn
+
+    from apprentice.server.run import uvicorn_config
+
+    for allow, counted in ((None, "127.0.0.1"), ("127.0.0.1", "203.0.113.77")):
+        limiter = app.state.sign_in_limiter = SignInLimiter(per_key=50, per_address=50)
+        sock = socket.socket()
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+        server = uvicorn.Server(uvicorn_config(app, "127.0.0.1", port, allow, log_level="warning"))
+        thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
+        thread.start()
+        try:
+            deadline = time.monotonic() + 10
+            while not server.started and time.monotonic() < deadline:
+                time.sleep(0.02)
+            r = httpx.get(
+                f"http://127.0.0.1:{port}/api/me",
+                headers={**_h("nope"), "X-Forwarded-For": "203.0.113.77"},
+            )
+            assert r.status_code == 401
+            assert {address for _, address in limiter._failures} == {counted}
+        finally:
+            server.should_exit = True
+            thread.join(timeout=10)
+            sock.close()
 
 
 def test_unknown_ids_cost_the_same_scrypt_as_known_ones(
@@ -145,7 +212,7 @@ def test_a_removed_users_websocket_is_closed_at_once(
 ) -> None:
     client = TestClient(app)
     token = store[1]["alice"]
-    with client.websocket_connect(f"/ws?token={token}") as ws:
+    with client.websocket_connect("/ws", subprotocols=_ws_token(token)) as ws:
         assert ws.receive_json()["type"] == "hello"
         assert ws.receive_json()["type"] == "state"
         # `apprentice users remove alice` in another process: another store on the file.
@@ -173,7 +240,7 @@ def test_real_server_caps_bodies_limits_sign_ins_and_closes_removed_users(
     import httpx
 
     websockets = pytest.importorskip("websockets")
-    app.state.sign_in_limiter = SignInLimiter(per_id=2, per_address=100)
+    app.state.sign_in_limiter = SignInLimiter(per_key=2, per_address=100)
     base = f"http://{served}"
     big = httpx.post(f"{base}/api/policy", content=b"x" * (MAX_BODY_BYTES + 1))
     assert big.status_code == 413
@@ -183,7 +250,7 @@ def test_real_server_caps_bodies_limits_sign_ins_and_closes_removed_users(
 
     async def removed_is_closed() -> tuple[Any, float]:
         token = store[1]["alice"]
-        async with websockets.connect(f"ws://{served}/ws?token={token}") as ws:
+        async with websockets.connect(f"ws://{served}/ws", subprotocols=_ws_token(token)) as ws:
             assert json.loads(await ws.recv())["type"] == "hello"
             UserStore(tmp_path / "users.json").remove("alice")
             started = time.monotonic()

@@ -64,6 +64,13 @@ def register(subparsers: Any) -> None:
         "(repeatable; default: the server's own origin)",
     )
     serve.add_argument(
+        "--forwarded-allow-ips",
+        default=None,
+        metavar="IPS",
+        help="comma-separated addresses of the reverse proxies whose X-Forwarded-For is "
+        "believed (default: none; the TCP peer's address counts, even from loopback)",
+    )
+    serve.add_argument(
         "--journal",
         metavar="FILE",
         help="job journal (SQLite): every step durable; started again, the job resumes",
@@ -162,4 +169,5 @@ def serve_command(args: argparse.Namespace) -> int:
         port=args.port,
         allowed_origins=args.allow_origin,
         confirm_targets=not args.no_confirm_targets,
+        forwarded_allow_ips=args.forwarded_allow_ips,
     )

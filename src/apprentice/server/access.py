@@ -22,7 +22,7 @@ log = logging.getLogger("apprentice.server")
 _bearer = HTTPBearer(auto_error=False, description="a token from `apprentice users add`")
 
 
-def current_user(
+async def current_user(
     request: Request,
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> User:
@@ -33,17 +33,19 @@ def current_user(
             "missing token (Authorization: Bearer <token>)",
             headers={"WWW-Authenticate": "Bearer"},
         )
-    user = _sign_in(request.app, credentials.credentials, request)
+    user = await _sign_in(request.app, credentials.credentials, request)
     if user is None:
         raise HTTPException(401, "invalid token", headers={"WWW-Authenticate": "Bearer"})
     return user
 
 
-def _sign_in(app: FastAPI, token: str | None, request: Request | WebSocket) -> User | None:
-    """The token's user (or None); 429 with Retry-After when sign-ins are rate-limited."""
+async def _sign_in(app: FastAPI, token: str | None, request: Request | WebSocket) -> User | None:
+    """The token's user (or None); 429 with Retry-After for a wrong token while sign-ins
+    from there are rate-limited. The address is the TCP peer's (uvicorn replaces it by
+    ``X-Forwarded-For``'s only for the proxies of ``--forwarded-allow-ips``)."""
     address = request.client.host if request.client is not None else "?"
     try:
-        return security.sign_in(app.state.users, app.state.sign_in_limiter, token, address)
+        return await security.sign_in(app.state.users, app.state.sign_in_limiter, token, address)
     except security.SignInRefused as refused:
         log.warning("sign-in refused from %s: rate limited", address)
         raise HTTPException(

@@ -9,7 +9,9 @@ saying who took it.
 
 Every route except the page, its static files, ``/api/health`` and the OpenAPI
 schema needs a bearer token (``users.py``); the WebSocket takes the token as a
-``token`` query parameter and checks ``Origin``. Viewers read, operators act,
+subprotocol (``apprentice.token.<token>``, never in the URL) and checks ``Origin``.
+Every answer to a decision names the version it answers (If-Match or ``?version=``),
+and an approval of a motion the plan's content hash. Viewers read, operators act,
 supervisors also switch the auto-approval policy.
 
 The app is put together here (:func:`create_app`: middleware, log redaction,
@@ -53,7 +55,7 @@ __all__ = ["STATIC", "Job", "RedactTokens", "create_app"]
 
 
 class RedactTokens(logging.Filter):
-    """Keep WebSocket tokens (``/ws?token=...``) out of the server's logs."""
+    """Keep tokens sent in a URL (``/ws?token=...``, refused) out of the server's logs."""
 
     _TOKEN = re.compile(r"(token=)[^&\s\"']+")
 

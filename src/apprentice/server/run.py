@@ -12,11 +12,12 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from apprentice.errors import ApprenticeError, InputError
 from apprentice.jobs.options import JobOptions
 
-__all__ = ["is_loopback", "serve"]
+__all__ = ["is_loopback", "parse_proxies", "serve", "uvicorn_config"]
 
 
 def is_loopback(host: str) -> bool:
@@ -26,6 +27,38 @@ def is_loopback(host: str) -> bool:
         return ipaddress.ip_address(host).is_loopback
     except ValueError:
         return False
+
+
+def parse_proxies(forwarded_allow_ips: str | None) -> list[str]:
+    """The proxy addresses (or networks) of ``--forwarded-allow-ips``, checked."""
+    proxies = [ip.strip() for ip in (forwarded_allow_ips or "").split(",") if ip.strip()]
+    for ip in proxies:
+        try:
+            ipaddress.ip_network(ip, strict=False)
+        except ValueError:
+            raise InputError(
+                f"{ip!r} is not an IP address or network", field="--forwarded-allow-ips"
+            ) from None
+    return proxies
+
+
+def uvicorn_config(
+    app: Any, host: str, port: int, forwarded_allow_ips: str | None = None, **extra: Any
+) -> Any:
+    """uvicorn's config for the app: ``X-Forwarded-For`` is believed only from the
+    proxies of ``forwarded_allow_ips`` (uvicorn's own default believes loopback, so a
+    local process could lock out, or dodge the sign-in limit of, any address)."""
+    import uvicorn
+
+    proxies = parse_proxies(forwarded_allow_ips)
+    return uvicorn.Config(
+        app,
+        host=host,
+        port=port,
+        proxy_headers=bool(proxies),
+        forwarded_allow_ips=",".join(proxies) if proxies else "",
+        **extra,
+    )
 
 
 def _error(message: object) -> int:
@@ -41,6 +74,7 @@ def serve(
     port: int = 8000,
     allowed_origins: Sequence[str] | None = None,
     confirm_targets: bool = True,
+    forwarded_allow_ips: str | None = None,
 ) -> int:
     """Serve the operator app for ``options`` until stopped; the exit status."""
     try:
@@ -64,6 +98,7 @@ def serve(
         check_sites_runnable(sites)  # poses within reach, KB path usable: before opening it
         check_kb_path(options.kb)
         users = UserStore(users_path)
+        parse_proxies(forwarded_allow_ips)
         twin = options.twin or os.environ.get("APPRENTICE_TWIN") or "kinematic"
         journal = None
         if options.journal:
@@ -98,6 +133,7 @@ def serve(
             proposal_policy=learning,
             approval_policy=approval,
         )
+        config = uvicorn_config(app, host, port, forwarded_allow_ips, log_level="info")
     except ApprenticeError as exc:
         return _error(exc)
     print(
@@ -106,7 +142,7 @@ def serve(
         file=sys.stderr,
     )
     try:
-        uvicorn.run(app, host=host, port=port, log_level="info")
+        uvicorn.Server(config).run()
     finally:
         kb.close()
         if journal is not None:

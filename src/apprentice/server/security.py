@@ -1,11 +1,12 @@
 """Hardening of the operator app: sign-in rate limits, body caps, removed users.
 
-* **Failed sign-ins are rate-limited** per user id (the ``<id>`` of a token
-  ``ap_<id>_<secret>``) and per client address: more than ``per_id`` failures of one
-  id, or ``per_address`` failures from one address, within ``window`` seconds give
-  HTTP 429 with ``Retry-After`` (the WebSocket closes with 1013 "try again later")
-  until the oldest failure leaves the window. A refused attempt costs no scrypt, so
-  guessing cannot be used to burn the server's CPU either.
+* **Failed sign-ins are rate-limited without locking a valid user out**: failures
+  are counted per (user id, client address) (the ``<id>`` of a token
+  ``ap_<id>_<secret>``) and per address; past a limit a wrong token gets HTTP 429
+  with ``Retry-After`` (the WebSocket closes with 1013 "try again later"), and the
+  tokens from there are checked one at a time (so guessing burns at most one scrypt
+  at a time), but a token that verifies is always served. The address is the TCP
+  peer's, or ``X-Forwarded-For``'s only from ``serve --forwarded-allow-ips``.
 * **Unknown ids cost the same time as known ones**: ``UserStore.authenticate`` runs
   scrypt against a dummy salt and compares with a dummy hash (constant time) when
   the id is unknown, so response times do not tell which ids exist.
@@ -26,6 +27,7 @@ import math
 import re
 import threading
 import time
+import weakref
 from collections import deque
 from collections.abc import Awaitable, Callable, MutableMapping
 from dataclasses import dataclass
@@ -62,35 +64,51 @@ def token_id(token: str | None) -> str | None:
 
 @dataclass(frozen=True)
 class SignInRefused(Exception):
-    """A sign-in attempt refused before checking the token (rate limited)."""
+    """A failed sign-in while its (user id, address) or its address is rate-limited."""
 
     retry_after: int
     reason: str
 
 
-class SignInLimiter:
-    """Sliding-window counts of failed sign-ins per user id and per client address.
+#: The token id failures of tokens without one (``nope``) are counted under.
+NO_ID = "-"
 
-    ``clock`` is injectable (tests); thread-safe (FastAPI runs sync dependencies in
-    a thread pool).
+
+class SignInLimiter:
+    """Sliding-window counts of failed sign-ins per (user id, address) and per address.
+
+    A limit never refuses a token that verifies: while ``(id, address)`` has more than
+    ``per_key`` failures, or ``address`` more than ``per_address`` (made-up ids), within
+    ``window`` seconds, tokens from there are still checked, but one at a time (the
+    *slow lane*, so guessing cannot burn more than one scrypt's worth of CPU), and a
+    wrong one is answered 429 with ``Retry-After``. A right one is served at once
+    (a token verified before: an HMAC lookup, no scrypt), so junk from an operators'
+    tablet gateway never locks a supervisor out of Stop.
+
+    ``clock`` is injectable (tests); thread-safe.
     """
 
     def __init__(
         self,
         *,
-        per_id: int = 20,
+        per_key: int = 20,
         per_address: int = 60,
         window: float = 60.0,
+        scrypt_slots: int = 4,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        if per_id < 1 or per_address < 1 or window <= 0:
-            raise ValueError("limits must be >= 1 and the window > 0 s")
-        self.per_id = per_id
+        if per_key < 1 or per_address < 1 or window <= 0 or scrypt_slots < 1:
+            raise ValueError("limits and slots must be >= 1 and the window > 0 s")
+        self.per_key = per_key
         self.per_address = per_address
         self.window = window
+        self.scrypt_slots = scrypt_slots
         self.clock = clock
         self._failures: dict[tuple[str, str], deque[float]] = {}
         self._lock = threading.Lock()
+        self._lanes: weakref.WeakKeyDictionary[
+            asyncio.AbstractEventLoop, tuple[asyncio.Lock, asyncio.Semaphore]
+        ] = weakref.WeakKeyDictionary()
 
     def _recent(self, key: tuple[str, str], now: float) -> deque[float]:
         times = self._failures.get(key)
@@ -102,53 +120,73 @@ class SignInLimiter:
             del self._failures[key]
         return times
 
-    def check(self, user_id: str | None, address: str) -> None:
-        """Raise :class:`SignInRefused` if this id or address must wait."""
+    def _keys(self, user_id: str | None, address: str) -> tuple[tuple[str, str], ...]:
+        return ((user_id or NO_ID, address), ("*", address))
+
+    def wait(self, user_id: str | None, address: str) -> int:
+        """Seconds until (``user_id``, ``address``) and ``address`` are below their
+        limits; 0 when they are (the token is checked in the normal lane)."""
         now = self.clock()
         with self._lock:
             waits: list[float] = []
-            for key, limit in (
-                (("id", user_id), self.per_id),
-                (("addr", address), self.per_address),
-            ):
-                if key[1] is None:
-                    continue
-                times = self._recent((key[0], key[1]), now)
+            limits = (self.per_key, self.per_address)
+            for key, limit in zip(self._keys(user_id, address), limits, strict=True):
+                times = self._recent(key, now)
                 if len(times) >= limit:
                     waits.append(times[len(times) - limit] + self.window - now)
-            if waits:
-                wait = max(1, math.ceil(max(waits)))
-                raise SignInRefused(wait, "too many failed sign-ins; try again later")
+            return max(1, math.ceil(max(waits))) if waits else 0
 
     def failed(self, user_id: str | None, address: str) -> None:
         now = self.clock()
         with self._lock:
-            for key in (("id", user_id), ("addr", address)):
-                if key[1] is not None:
-                    self._failures.setdefault((key[0], key[1]), deque()).append(now)
+            for key in self._keys(user_id, address):
+                self._failures.setdefault(key, deque()).append(now)
             if len(self._failures) > 100_000:  # many addresses: forget the stalest
                 for stale in list(self._failures)[:50_000]:
                     del self._failures[stale]
 
-    def succeeded(self, user_id: str | None) -> None:
-        """A correct token clears its id's failures (not the address's)."""
+    def succeeded(self, user_id: str | None, address: str) -> None:
+        """A correct token clears its (id, address) failures (not the address's)."""
         if user_id is None:
             return
         with self._lock:
-            self._failures.pop(("id", user_id), None)
+            self._failures.pop((user_id, address), None)
+
+    def lanes(self) -> tuple[asyncio.Lock, asyncio.Semaphore]:
+        """The running loop's slow lane (one check at a time) and scrypt slots."""
+        loop = asyncio.get_running_loop()
+        with self._lock:
+            lanes = self._lanes.get(loop)
+            if lanes is None:
+                lanes = self._lanes[loop] = (asyncio.Lock(), asyncio.Semaphore(self.scrypt_slots))
+            return lanes
 
 
-def sign_in(
+async def sign_in(
     users: UserStore, limiter: SignInLimiter, token: str | None, address: str
 ) -> User | None:
-    """The token's user, or None; raises :class:`SignInRefused` when rate-limited."""
+    """The token's user, or None; raises :class:`SignInRefused` for a wrong token while
+    its (id, address) or address is rate-limited. A token that verifies is served."""
+    from starlette.concurrency import run_in_threadpool
+
+    known = users.cached(token)
+    if known is not None:
+        return known  # verified before: no scrypt, no limit, no waiting for a slot
     user_id = token_id(token)
-    limiter.check(user_id, address)
-    user = users.authenticate(token)
+    wait = limiter.wait(user_id, address)
+    slow, slots = limiter.lanes()
+    if wait:
+        async with slow:  # limited: checked one at a time, never refused unchecked
+            user = await run_in_threadpool(users.authenticate, token)
+    else:
+        async with slots:  # scrypt in a few threads: the pool stays free for the routes
+            user = await run_in_threadpool(users.authenticate, token)
     if user is None:
         limiter.failed(user_id, address)
-    else:
-        limiter.succeeded(user_id)
+        if wait:
+            raise SignInRefused(wait, "too many failed sign-ins; try again later")
+        return None
+    limiter.succeeded(user_id, address)
     return user
 
 

@@ -2,7 +2,9 @@
 
 three.js is 2.1 MB; gzip makes it about a quarter of that, and an ETag lets a
 browser that has it ask "still the same?" and get an empty 304. The files are
-read, hashed and compressed once per process (they do not change while it runs).
+read, hashed and compressed once per process (they do not change while it runs),
+and cached once per file: a path is normalised before it is looked up, so
+``/static/./app.js`` and ``/static/app.js`` are one entry, not two.
 The vendored library is cached for a day; the app's own files are revalidated on
 every load (``no-cache`` + ETag), so a new release shows at once.
 """
@@ -12,6 +14,7 @@ from __future__ import annotations
 import gzip
 import hashlib
 import mimetypes
+import posixpath
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,12 +53,26 @@ class StaticFiles:
         self._lock = threading.Lock()
 
     def _load(self, path: str) -> _File:
-        cached = self._cache.get(path)
+        # Looked up by the normalised path, cached under the file's resolved path:
+        # however a path is spelled (``./x``, ``a/../x``, ``//x``) one file is one entry.
+        key = posixpath.normpath("/" + path.replace("\\", "/")).lstrip("/")
+        cached = self._cache.get(key)
         if cached is not None:
             return cached
-        file = (self.root / path).resolve()
+        file = (self.root / key).resolve()
         if not file.is_relative_to(self.root) or not file.is_file():
             raise HTTPException(404, "Not Found")
+        key = file.relative_to(self.root).as_posix()
+        with self._lock:
+            cached = self._cache.get(key)
+            if cached is not None:
+                return cached
+            entry = self._read(file, key)
+            self._cache[key] = entry
+        return entry
+
+    @staticmethod
+    def _read(file: Path, key: str) -> _File:
         body = file.read_bytes()
         suffix = file.suffix.lower()
         media = MEDIA_TYPES.get(suffix) or mimetypes.guess_type(file.name)[0] or "octet-stream"
@@ -63,12 +80,9 @@ class StaticFiles:
         if suffix not in NO_GZIP and len(body) > 512:
             gzipped = gzip.compress(body, compresslevel=6, mtime=0)
         etag = '"' + hashlib.sha256(body).hexdigest()[:32] + '"'
-        vendor = path.startswith("vendor/")
+        vendor = key.startswith("vendor/")
         cache = f"public, max-age={VENDOR_MAX_AGE}" if vendor else "no-cache"
-        entry = _File(body, gzipped, etag, media, cache)
-        with self._lock:
-            self._cache[path] = entry
-        return entry
+        return _File(body, gzipped, etag, media, cache)
 
     def response(self, request: Request, path: str) -> Response:
         entry = self._load(path)

@@ -231,6 +231,15 @@ class UserStore:
             ]
 
     # -- authentication ---------------------------------------------------
+    def cached(self, token: str | None) -> User | None:
+        """The user of a token verified before (an HMAC lookup, no scrypt), or None."""
+        if not token or _TOKEN.match(token) is None:
+            return None
+        digest = hmac.new(self._cache_key, token.encode(), hashlib.sha256).digest()
+        with self._lock:
+            self._refresh()
+            return self._cache.get(digest)
+
     def authenticate(self, token: str | None) -> User | None:
         """The user a token belongs to, or None."""
         if not token:

@@ -3,16 +3,33 @@ auto-approval policy."""
 
 from __future__ import annotations
 
+import asyncio
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from typing import Annotated, Any
 
 from fastapi import FastAPI, Query
-from fastapi.responses import Response
+from fastapi.responses import JSONResponse, Response
 
 from apprentice.server.access import AnyUser, Operator, Supervisor
 from apprentice.server.bodies import PolicyBody
 from apprentice.server.hub import Hub
 from apprentice.server.job import Job
+from apprentice.server.job_types import ActionError, Snapshot
 from apprentice.server.routes.common import run_action, snapshot_response
+
+#: Pause and Stop run in threads of their own: a flood of requests (sign-ins, reads)
+#: holding every thread of the shared pool never keeps them waiting.
+HALT_THREADS = ThreadPoolExecutor(max_workers=2, thread_name_prefix="apprentice-halt")
+
+
+async def run_halt(hub: Hub, fn: Callable[[], Snapshot]) -> Response:
+    try:
+        snapshot = await asyncio.get_running_loop().run_in_executor(HALT_THREADS, fn)
+    except ActionError as error:
+        return JSONResponse(error.body(), status_code=error.status)
+    hub.publish(snapshot)
+    return snapshot_response(snapshot)
 
 
 def register_job_routes(app: FastAPI, job: Job, hub: Hub) -> None:
@@ -32,7 +49,7 @@ def register_job_routes(app: FastAPI, job: Job, hub: Hub) -> None:
 
     @app.post("/api/pause", tags=["act"], summary="Pause: no approvals until a supervisor resumes")
     async def pause(user: Operator) -> Response:
-        return await run_action(hub, lambda: job.set_halt(user, "paused"))
+        return await run_halt(hub, lambda: job.set_halt(user, "paused"))
 
     @app.post(
         "/api/stop",
@@ -40,7 +57,7 @@ def register_job_routes(app: FastAPI, job: Job, hub: Hub) -> None:
         summary="Stop: no approvals, the twin told to stop, until a supervisor resumes",
     )
     async def stop(user: Operator) -> Response:
-        return await run_action(hub, lambda: job.set_halt(user, "stopped"))
+        return await run_halt(hub, lambda: job.set_halt(user, "stopped"))
 
     @app.post("/api/resume", tags=["act"], summary="Resume after a pause or stop (supervisors)")
     async def resume(user: Supervisor) -> Response:

@@ -19,7 +19,7 @@ def register_static_routes(app: FastAPI) -> None:
     def index() -> FileResponse:
         return FileResponse(STATIC / "index.html", media_type="text/html")
 
-    static_files = StaticFiles(STATIC)
+    static_files = app.state.static_files = StaticFiles(STATIC)
 
     @app.get("/static/{path:path}", include_in_schema=False)
     def static(path: str, request: Request) -> Response:

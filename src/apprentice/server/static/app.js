@@ -137,7 +137,8 @@ async function resync() {
 
 function connect() {
   const scheme = location.protocol === "https:" ? "wss" : "ws";
-  const ws = new WebSocket(`${scheme}://${location.host}/ws?token=${encodeURIComponent(app.token)}`);
+  // The token goes in the Sec-WebSocket-Protocol header, never in the URL (logs, console).
+  const ws = new WebSocket(`${scheme}://${location.host}/ws`, ["apprentice.v1", `apprentice.token.${app.token}`]);
   app.ws = ws;
   setConn("connecting", "connecting…");
   let beat = 0;
