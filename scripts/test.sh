@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 
 if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
   missing=""
-  for pkg in chromium libosmesa6 libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri; do
+  for pkg in chromium npm libosmesa6 libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri; do
     dpkg -s "$pkg" >/dev/null 2>&1 || missing="$missing $pkg"
   done
   if [ -n "$missing" ]; then
@@ -15,6 +15,15 @@ if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
     apt-get update -qq
     DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $missing >/dev/null
   fi
+fi
+
+# npm packages the browser tests inject into the page (axe-core for the accessibility
+# checks), installed here into .cache/npm: the tests run without internet and find
+# them there (tests/test_browser_station.py; with CI=true a missing one fails).
+NPM_PACKAGES="axe-core@4.14.1"
+if command -v npm >/dev/null 2>&1 && [ ! -f .cache/npm/node_modules/axe-core/axe.min.js ]; then
+  echo "installing npm packages into .cache/npm: $NPM_PACKAGES"
+  npm install --silent --no-audit --no-fund --no-save --prefix .cache/npm $NPM_PACKAGES
 fi
 
 python3 -m venv .venv

@@ -155,9 +155,10 @@ def _sign_in(browser: Browser, served: Served, name: str, **context: Any) -> Pag
     return page
 
 
-def _panel(page: Page, decision: int, kind: str) -> None:
+def _panel(page: Page, decision: int, kind: str, version: int | None = None) -> None:
+    at = "" if version is None else f'[data-version="{version}"]'
     page.wait_for_selector(
-        f'[data-testid="decision-panel"][data-decision-id="{decision}"][data-kind="{kind}"]'
+        f'[data-testid="decision-panel"][data-decision-id="{decision}"][data-kind="{kind}"]{at}'
     )
 
 
@@ -356,7 +357,7 @@ def _teach_and_approve(
     assert panel_one <= _old_clicks(first) <= 54, (panel_one, _old_clicks(first))
 
     # A stale approval from bob's browser is a conflict that names who took it.
-    conflict = _fetch(bob, served.tokens["bob"], f"/api/decisions/{first[-1].id}/approve")
+    conflict = _fetch(bob, served.tokens["bob"], f"/api/decisions/{first[-1].id}/approve?version=0")
     assert conflict["status"] == 409
     assert f"decision {first[-1].id} was already taken by alice" in conflict["body"]["detail"]
 
@@ -381,7 +382,7 @@ def _teach_and_approve(
     val.get_by_test_id("approve").click(force=True)
     val.wait_for_selector('[data-testid="message"]:has-text("viewers cannot act")')
     _shot(val, "06-viewer-refused")
-    refused = _fetch(val, served.tokens["val"], f"/api/decisions/{second[1].id}/approve")
+    refused = _fetch(val, served.tokens["val"], f"/api/decisions/{second[1].id}/approve?version=0")
     assert refused["status"] == 403
     _panel(alice, second[1].id, "choose")  # nothing moved on
 
@@ -514,7 +515,7 @@ def test_keyboard_race_pause_and_resync_after_a_restart(browser: Browser, tmp_pa
         refused = alice.evaluate(
             """async ([token]) => {
                 await fetch('/api/decisions/3/another-plan', {method: 'POST',
-                    headers: {Authorization: `Bearer ${token}`}});
+                    headers: {Authorization: `Bearer ${token}`, 'If-Match': '"0"'}});
                 const own = localStorage.getItem('apprentice.token');
                 const r = await fetch('/api/decisions/3/approve?version=0', {method: 'POST',
                     headers: {Authorization: `Bearer ${own}`}});
@@ -525,7 +526,7 @@ def test_keyboard_race_pause_and_resync_after_a_restart(browser: Browser, tmp_pa
         assert refused["status"] == 409 and refused["body"]["changed"]["what"] == (
             "bob asked for another plan"
         )
-        _panel(alice, 4, "plan")
+        _panel(alice, 3, "plan", version=1)  # the same decision, its next version
         alice.wait_for_selector('[data-testid="plan-compare"]:visible')
         assert alice.locator('[data-testid="plan-compare"] tbody tr').count() == 2
         # A click right after someone else changed the decision is held back.
@@ -534,7 +535,7 @@ def test_keyboard_race_pause_and_resync_after_a_restart(browser: Browser, tmp_pa
         alice.get_by_test_id("approve-plan").click()
         alice.wait_for_selector('[data-testid="message"][data-status="settle"]')
         alice.evaluate("window.apprentice.changedAt = 0")
-        _panel(alice, 4, "plan")
+        _panel(alice, 3, "plan", version=1)
         alice.wait_for_timeout(600)
         _shot(alice, "10-another-plan-side-by-side")
 
@@ -548,18 +549,18 @@ def test_keyboard_race_pause_and_resync_after_a_restart(browser: Browser, tmp_pa
         sue.get_by_test_id("resume").click()
         alice.wait_for_selector('[data-testid="halt-banner"]', state="hidden")
         alice.keyboard.press("p")  # P: another plan
-        _panel(alice, 5, "plan")
+        _panel(alice, 3, "plan", version=2)
         alice.get_by_test_id("use-plan").click()  # back to the one before, side by side
-        _panel(alice, 6, "plan")
+        _panel(alice, 3, "plan", version=3)
         assert "alternative 1" in alice.get_by_test_id("plan-summary").inner_text()
         alice.keyboard.press("a")  # A: approve it
-        _panel(alice, 7, "choose")
+        _panel(alice, 4, "choose")
         alice.get_by_test_id("choice-select").select_option("Grasp")
         alice.get_by_test_id("demonstrate").click()
-        _panel(alice, 8, "plan")
+        _panel(alice, 5, "plan")
         assert "Undo my choice" in alice.get_by_test_id("cancel").inner_text()
         alice.keyboard.press("Escape")  # Esc: undo the demonstration before it executes
-        _panel(alice, 9, "choose")
+        _panel(alice, 6, "choose")
 
         # A supervisor forgets one mapping from the knowledge tab (two clicks: arm, confirm).
         sue.get_by_test_id("tab-knowledge").click()

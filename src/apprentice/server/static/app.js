@@ -5,7 +5,7 @@ const $ = (id) => document.getElementById(id);
 const TOKEN_KEY = "apprentice.token";
 const LOG_ROWS = 400;
 const CHART_MAX = 200;
-const COLORS = { demonstrated: "#d9534f", learned: "#2e86c1", default: "#9aa39d" };
+const COLORS = { demonstrated: "#d9534f", learned: "#1f6fa3", default: "#5f6863" };
 
 //: A decision someone else changed is not actionable for this long (ms): nobody
 //: approves what they have not had time to see.
@@ -13,6 +13,8 @@ const SETTLE_MS = 400;
 //: Holding an irreversible approval this long (ms) confirms it.
 const HOLD_MS = 700;
 const HEARTBEAT_MS = 4000;
+//: A refusal (a warning) stays on screen at least this long (ms), whatever comes next.
+const WARNING_MS = 8000;
 
 const app = {
   token: null,
@@ -42,6 +44,8 @@ const app = {
   twin: null,
   newsSeen: 0,
   resyncs: 0,
+  offline: true,
+  warnedAt: 0,
 };
 window.apprentice = app;
 
@@ -73,6 +77,10 @@ function message(text, kind = "info") {
   const m = $("message");
   m.textContent = text || "";
   m.className = `message ${kind}`;
+  m.dataset.kind = kind;
+  app.warnedAt = kind === "warning" ? performance.now() : 0;
+  // A refusal is said at once (assertive); information waits its turn.
+  m.setAttribute("aria-live", kind === "warning" || kind === "error" ? "assertive" : "polite");
   delete m.dataset.status; // a status describes the message shown, not an earlier one
 }
 
@@ -125,6 +133,14 @@ function signOut() {
 function setConn(state, text) {
   $("conn").textContent = text;
   $("conn").dataset.state = state;
+  const offline = state !== "live";
+  if (offline !== app.offline) {
+    app.offline = offline;
+    // While the connection is down the page may show an old decision: nothing on it
+    // can be answered (Pause and Stop stay: they are safe and say if they failed).
+    $("offline-banner").hidden = !offline || !app.user;
+    setBusy(app.busy);
+  }
 }
 
 async function resync() {
@@ -266,12 +282,25 @@ function setBusy(busy) {
   app.busy = busy;
   const viewer = app.user && app.user.role === "viewer";
   const halted = !!(app.state && app.state.halt);
+  const offline = app.offline;
   for (const b of document.querySelectorAll("button.act")) {
-    b.disabled = busy || viewer || halted || b.dataset.blocked === "1";
+    b.disabled = busy || viewer || halted || offline || b.dataset.blocked === "1";
     if (viewer) b.title = "viewers cannot act";
+    else if (offline) b.title = "no connection to the server";
     else if (halted) b.title = "paused: a supervisor resumes";
   }
-  if (viewer) for (const s of document.querySelectorAll("#decision select")) s.disabled = true;
+  for (const s of document.querySelectorAll("#decision select")) s.disabled = !!(viewer || offline);
+  if (!busy && !offline) refocus();
+}
+
+// Focus goes to the decision's first action, unless a person is elsewhere on purpose
+// (typing, or in another part of the page): a keyboard user never starts from the top.
+function refocus() {
+  const a = document.activeElement;
+  const lost = !a || a === document.body || a.disabled || a.closest("[hidden]") !== null || a.offsetParent === null;
+  if (!lost) return;
+  const target = primaryButton(app.state && app.state.decision);
+  if (target && !target.disabled && app.user && app.user.role !== "viewer") target.focus({ preventScroll: true });
 }
 
 function primaryButton(d) {
@@ -359,6 +388,8 @@ function announce(state, d) {
 
 function noteOthers(state, previous) {
   if (!previous || app.click) return;
+  // A refusal stays readable: news of the change that caused it does not replace it.
+  if (performance.now() - app.warnedAt < WARNING_MS) return;
   const last = state.actions[state.actions.length - 1];
   if (last && last.result === "ok" && app.user && last.user !== app.user.name) {
     const what = last.choice || last.target || "";
@@ -423,6 +454,7 @@ function renderChoose(d) {
       (withPlan ? "Approve and run " : "Approve ");
     setHold(approve, proposal.irreversible && withPlan);
     $("proposal-irreversible").hidden = !(proposal.irreversible && withPlan);
+    $("another-proposal-plan").hidden = !(withPlan && (d.verbs || []).includes("another_plan"));
     $("preview-row").hidden = !withPlan;
   }
   renderChoices(d);
@@ -536,7 +568,13 @@ async function act(verb, body) {
   message("");
   let r;
   try {
-    r = await api(`/api/decisions/${d.id}/${ROUTES[verb]}?version=${d.version}`, { method: "POST", body: body === undefined ? undefined : JSON.stringify(body) });
+    // The server takes an answer only for the version shown (If-Match), and an approval
+    // of a motion only for the plan shown (its content hash).
+    const plan = verb === "approve" && d.kind === "plan" ? d.plan : verb === "approve_with_plan" ? (d.proposal || {}).plan : null;
+    const query = plan && plan.hash ? `?plan=${encodeURIComponent(plan.hash)}` : "";
+    r = await api(`/api/decisions/${d.id}/${ROUTES[verb]}${query}`, {
+      method: "POST", headers: { "If-Match": `"${d.version}"` }, body: body === undefined ? undefined : JSON.stringify(body),
+    });
   } catch (error) {
     r = { ok: false, status: 0, data: { detail: `no connection to the server (${error})` } };
   }
@@ -554,7 +592,7 @@ async function act(verb, body) {
     let text = typeof detail === "string" ? detail : JSON.stringify(detail);
     if (r.status === 409 && changed && changed.what) text = `Not done: ${changed.what} before your click. ${text}`;
     const prefix = r.status === 409 && !changed ? "Conflict: " : r.status === 403 ? "Not allowed: " : r.status === 423 ? "Paused: " : "";
-    message(prefix + text, "error");
+    message(prefix + text, "warning"); // refused: nothing ran; a warning, not news
     $("message").dataset.status = String(r.status);
     if (r.status === 409) resync();
   }
@@ -649,9 +687,10 @@ function onHover(info, event) {
 }
 
 async function halt(route) {
-  const r = await api(`/api/${route}`, { method: "POST" });
+  let r;
+  try { r = await api(`/api/${route}`, { method: "POST" }); } catch (error) { r = { ok: false, status: 0, data: { detail: `no connection to the server (${error})` } }; }
   if (r.ok) applyState(r.data);
-  else message((r.data && r.data.detail) || `refused (${r.status})`, "error");
+  else { message((r.data && r.data.detail) || `refused (${r.status})`, "warning"); $("message").dataset.status = String(r.status); }
 }
 
 // -- log ---------------------------------------------------------------------------------------
@@ -900,9 +939,10 @@ function shortcut(e) {
   } else if (key === "c" && d.kind === "choose") {
     e.preventDefault();
     $("choice-select").focus();
-  } else if (key === "p" && d.kind === "plan") {
+  } else if (key === "p" && (d.kind === "plan" || (d.verbs || []).includes("another_plan"))) {
     e.preventDefault();
-    if ($("another-plan").disabled) unavailable($("another-plan"));
+    const button = d.kind === "plan" ? $("another-plan") : $("another-proposal-plan");
+    if (button.disabled) unavailable(button);
     else act("another_plan");
   }
 }
@@ -921,6 +961,7 @@ function wire() {
   holds.set($("approve-proposal"), holdable($("approve-proposal"), () => act($("approve-proposal").dataset.verb || "approve")));
   holds.set($("approve-plan"), holdable($("approve-plan"), () => act("approve")));
   $("another-plan").addEventListener("click", () => act("another_plan"));
+  $("another-proposal-plan").addEventListener("click", () => act("another_plan"));
   $("cancel").addEventListener("click", () => act("cancel"));
   $("choose").addEventListener("click", () => act("demonstrate", choiceBody()));
   $("demonstrate").addEventListener("click", () => act("demonstrate", choiceBody()));
