@@ -12,7 +12,14 @@ It prints the time per request (the lock, the session, the snapshot JSON) and
 the state size, and the gzip ratio of the page's static files. Timings on a
 shared machine are noisy: compare the rows of one run, not runs.
 
+``--json`` measures the page instead (``operator_paint.py``): Debian Chromium
+approves every decision of the taught job while 19 more operators are connected
+(``operators``: 20), with WebGL on (SwiftShader) and, as the baseline of the same
+run, with WebGL off; it prints ``painted_ms`` (click to the next decision painted)
+and ``http_ms`` (click to the HTTP answer), median and p95, as JSON.
+
     .venv/bin/python benchmarks/operator_station.py [--repeat 5]
+    .venv/bin/python benchmarks/operator_station.py --json [--operators 20]
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from apprentice.jobs.run import run_site
 from apprentice.knowledge.kb import open_kb
@@ -72,7 +80,14 @@ def one_job(flow: str) -> dict[str, Any]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--json", action="store_true", help="measure the page in Chromium")
+    parser.add_argument("--operators", type=int, default=20, help="connected operators (--json)")
     args = parser.parse_args()
+    if args.json:
+        from operator_paint import measure
+
+        print(json.dumps(measure(operators=args.operators), indent=2))
+        return
     print("flow              requests  steps  median ms  p90 ms  state KB (median)")
     base = None
     for flow in ("two clicks", "one click", "one click + 3D"):

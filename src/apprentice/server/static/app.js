@@ -219,18 +219,23 @@ function applyState(msg) {
   else schedule3D();
 }
 
-// The 3D view follows one frame later, so the panel with the next decision paints first.
+// The 3D view follows once the page is idle (at most 300 ms later), so the panel with
+// the next decision paints first; it renders only when what it shows changed.
 let pending3D = false;
 function schedule3D() {
   if (pending3D || !app.twin) return;
   pending3D = true;
-  requestAnimationFrame(() => setTimeout(() => {
+  const run = () => {
     pending3D = false;
     if (app.state) {
       app.twin.update(app.state);
       $("twin-summary").textContent = app.twin.summary();
     }
-  }, 0));
+  };
+  requestAnimationFrame(() => {
+    if (window.requestIdleCallback) requestIdleCallback(run, { timeout: 300 });
+    else setTimeout(run, 0);
+  });
 }
 
 async function loadSite(index) {

@@ -298,6 +298,7 @@ export class Twin3D {
   // -- the model ----------------------------------------------------------------------
   setCell(cell) {
     if (!this.ok) return;
+    this.stateKey = null;
     this.cell = cell;
     if (this.rig) this.world.remove(this.rig.root);
     this.rig = new Rig(cell);
@@ -371,6 +372,14 @@ export class Twin3D {
   // -- live state ---------------------------------------------------------------------
   update(state) {
     if (!this.ok || !this.site) return;
+    // Only a change of what the view shows costs a frame: the scene, the decision (its
+    // number, version and previews) and the joint angles.
+    const d = state.decision;
+    const key = JSON.stringify([state.scene, state.joints || null, d ? [d.id, d.version, d.kind,
+      (d.plan || {}).hash, ((d.proposal || {}).plan || {}).hash, !!((d.plan || {}).preview),
+      !!(((d.proposal || {}).plan || {}).preview)] : null]);
+    if (key === this.stateKey) return;
+    this.stateKey = key;
     const scene = state.scene;
     const decision = state.decision;
     const highlight = scene.current || scene.suggested;
@@ -509,7 +518,8 @@ export class Twin3D {
     if (decision && decision.kind === "plan") current = decision.plan;
     else if (decision && decision.proposal && decision.proposal.plan) current = decision.proposal.plan;
     const older = decision && decision.kind === "plan" ? decision.previous_plans || [] : [];
-    const key = current ? `${decision.id}:${older.length}:${current.preview ? 1 : 0}` : null;
+    // Keyed by the plans' content hashes: "another plan" keeps the decision's number.
+    const key = current ? `${decision.id}:${current.hash || ""}:${older.map((p) => p.hash || p.alternative).join(",")}:${current.preview ? 1 : 0}` : null;
     if (key === this.planKey) return;
     this.planKey = key;
     this._clearPlans();
@@ -517,12 +527,13 @@ export class Twin3D {
     if (!current) { this.playing = false; return; }
     for (const plan of older) this._addPlan(plan, COLORS.oldPlan, state);
     this._addPlan(current, COLORS.plan, state);
-    // Show the whole motion first (the ghost at its goal), then play it once the
-    // page has settled: the buttons come first.
+    // Show the whole motion (the ghost at its goal, the path drawn): one frame. It plays
+    // only when asked (Replay, or the preview slider): the view renders on change, never
+    // in a loop, so the next decision paints at once.
+    this.playing = false;
     this.u = 1;
+    if (this.onScrub) this.onScrub(this.u);
     this.requestRender();
-    clearTimeout(this.replayTimer);
-    this.replayTimer = setTimeout(() => this.replay(), this.software ? 600 : 150);
   }
 
   _addPlan(plan, color, state) {
