@@ -146,7 +146,10 @@ def run_once(browser_type: Any, operators: int, webgl: bool) -> dict[str, Any]:
                 kind = panel.get_attribute("data-kind") or ""
                 if kind not in PRIMARY:
                     break
-                shown = [panel.get_attribute("data-decision-id"), panel.get_attribute("data-version")]
+                shown = [
+                    panel.get_attribute("data-decision-id"),
+                    panel.get_attribute("data-version"),
+                ]
                 button = page.get_by_test_id(PRIMARY[kind])
                 if button.get_attribute("data-hold") == "1":
                     button.click(delay=900)
