@@ -71,6 +71,12 @@ def register(subparsers: Any) -> None:
         "believed (default: none; the TCP peer's address counts, even from loopback)",
     )
     serve.add_argument(
+        "--record",
+        metavar="FILE",
+        help="write what the robot did (decisions, motions, joint states) to this MCAP file "
+        "when the server stops (also at GET /api/playback.mcap while it runs)",
+    )
+    serve.add_argument(
         "--journal",
         metavar="FILE",
         help="job journal (SQLite): every step durable; started again, the job resumes",
@@ -170,4 +176,5 @@ def serve_command(args: argparse.Namespace) -> int:
         allowed_origins=args.allow_origin,
         confirm_targets=not args.no_confirm_targets,
         forwarded_allow_ips=args.forwarded_allow_ips,
+        record=args.record,
     )

@@ -26,6 +26,7 @@ import contextlib
 import logging
 import re
 from collections.abc import AsyncIterator, Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 from fastapi import FastAPI, Request
@@ -44,6 +45,7 @@ from apprentice.server.routes.decisions import register_decision_routes
 from apprentice.server.routes.job import register_job_routes
 from apprentice.server.routes.knowledge import register_knowledge_routes
 from apprentice.server.routes.live import register_live_routes
+from apprentice.server.routes.playback import register_playback_routes
 from apprentice.server.routes.plans import register_plan_routes
 from apprentice.server.routes.static import STATIC, register_static_routes
 from apprentice.server.users import UserStore
@@ -81,12 +83,14 @@ def create_app(
     journal: ServedJournal | None = None,
     proposal_policy: Any = None,
     approval_policy: ApprovalPolicy | None = None,
+    record: str | Path | None = None,
 ) -> FastAPI:
     """The operator app for ``sites`` (run one after another) on ``kb``.
 
     ``allowed_origins`` lists the origins a WebSocket may come from (e.g.
     ``http://127.0.0.1:8000``); None allows only the server's own origin (the
-    Origin's host:port must equal the Host header).
+    Origin's host:port must equal the Host header). ``record`` names the MCAP file the
+    job's recording (decisions, motions, joint states) is written to when it stops.
     """
     job = Job(
         sites,
@@ -108,6 +112,12 @@ def create_app(
             if not any(isinstance(f, RedactTokens) for f in server_log.filters):
                 server_log.addFilter(RedactTokens())
         yield
+        if record is not None:
+            with open(record, "wb") as out:
+                written = job.recording.write_mcap(out)
+            logging.getLogger("apprentice.server").info(
+                "recording: %d messages written to %s", written, record
+            )
         job.close()
 
     app = FastAPI(
@@ -145,5 +155,6 @@ def create_app(
     register_knowledge_routes(app, job, hub)
     register_decision_routes(app, job, hub)
     register_plan_routes(app, job, hub)
+    register_playback_routes(app, job)
     register_live_routes(app, job, hub, users, origins)
     return app

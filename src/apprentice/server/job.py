@@ -33,10 +33,12 @@ from apprentice.sequencing.events import (
 from apprentice.sequencing.metrics import Counts
 from apprentice.sequencing.session import PendingDecision, Session, StepJournal
 from apprentice.server.cell_view import CellView
+from apprentice.server.job_answers import ANOTHER_PLAN, JobAnswers
 from apprentice.server.job_controls import JobControls
 from apprentice.server.job_types import ActionError, Snapshot, _now, _Taken
-from apprentice.server.job_views import JobViews, content_hash
+from apprentice.server.job_views import JobViews
 from apprentice.server.plain import say_step
+from apprentice.server.recording import Recording
 from apprentice.server.users import User
 from apprentice.site.model import Site
 from apprentice.twin import make_twin
@@ -65,7 +67,7 @@ VERB_WORDS = {
     "approve_with_plan": "approved it and its plan",
     "reject": "chose another primitive",
     "demonstrate": "chose a primitive",
-    "another_plan": "asked for another plan",
+    "another_plan": ANOTHER_PLAN,
     "use_plan": "went back to an earlier plan",
     "cancel": "cancelled the choice",
     "reselect_target": "picked another target",
@@ -73,7 +75,7 @@ VERB_WORDS = {
 }
 
 
-class Job(JobControls, JobViews):
+class Job(JobControls, JobAnswers, JobViews):
     """The served job: the sites one after another on one knowledge base.
 
     All mutation goes through :meth:`act` and :meth:`set_policy` under ``lock``;
@@ -149,6 +151,9 @@ class Job(JobControls, JobViews):
         self._plan_previews: dict[int, dict[str, Any] | None] = {}
         #: set by another plan / an earlier plan: the next pending decision keeps the number
         self._same_decision: str | None = None
+        #: playback: decisions, executed motions and joint states (``recording.py``)
+        self.recording = Recording()
+        self._offered: Plan | None = None  # the plan last offered (what an approval runs)
         self._start_next()
         if journal is not None and self.decision_id is not None:
             restored = journal.restored_decision(self.site_index)
@@ -277,6 +282,7 @@ class Job(JobControls, JobViews):
             if record.decided_by != "default":
                 self.kb_records += 1
             self.workpiece_steps[key] = self.workpiece_steps.get(key, 0) + 1
+            self._record_step(line)
             said = say_step(line, self.sites[index])
             if said is not None:
                 self._say(said)
@@ -290,6 +296,7 @@ class Job(JobControls, JobViews):
                 if material is not None:
                     self.used_materials.add((index, material))
         elif isinstance(event, PlanProposed):
+            self._offered = event.plan
             decision = event.decision
             component = decision.parameters.get("component")
             if decision.chosen == "Reach(material)" and isinstance(component, str):
@@ -501,55 +508,6 @@ class Job(JobControls, JobViews):
                 self.decision_id, self.site_index, self._shown_before(), self.decision_version
             )
 
-    def _another_preview(self, session: Session, pending: PendingDecision, user: User) -> None:
-        """Another plan shown with a proposal (before it is approved): the decision stays
-        pending at its next version; approving it with its plan runs the new plan."""
-        if self.preview_plan is None:
-            raise ActionError(
-                409,
-                "no plan is shown with this proposal (it does not move an arm)",
-                ["approve", "reject", "demonstrate"],
-            )
-        self.preview_plan = session.another_preview(decision=pending.id)
-        self.decision_version += 1
-        self.version_note = f"{user.name} {VERB_WORDS['another_plan']}"
-        self._decision_print = None
-
-    def _check_plan_hash(
-        self, verb: Verb, pending: PendingDecision, decision: int, plan_hash: str | None
-    ) -> None:
-        """An approval of a motion names the plan it approves by its content hash."""
-        if verb == "approve" and pending.kind == "plan" and pending.plan is not None:
-            shown: Plan | None = pending.plan
-        elif verb == "approve_with_plan":
-            shown = self.preview_plan
-        else:
-            return
-        if shown is None:
-            return  # approve_with_plan without a plan is refused by its own check
-        expected = content_hash(shown)
-        if plan_hash is None:
-            raise ActionError(
-                428,
-                f"name the plan you approve (?plan=<hash>): decision {decision} shows "
-                f"plan {expected}",
-                pending=decision,
-                plan=expected,
-            )
-        if plan_hash != expected:
-            raise ActionError(
-                409,
-                f"decision {decision} shows plan {expected}, not the plan {plan_hash} you "
-                "approved: look at it again",
-                pending=decision,
-                plan=expected,
-                changed={
-                    "decision": decision,
-                    "version": self.decision_version,
-                    "what": "the plan shown changed",
-                },
-            )
-
     def _approve_with_plan(self, session: Session, pending: PendingDecision, by: str) -> None:
         """Approve a proposal and the plan shown with it, as one confirmation.
 
@@ -615,6 +573,7 @@ class Job(JobControls, JobViews):
         self.action_seq += 1
         entry["seq"] = self.action_seq
         self.actions.append(entry)
+        self.recording.add("decision", {k: v for k, v in entry.items() if k != "seq"})
 
     def refused(self, user: User, verb: str, status: int, message: str) -> None:
         """Note an action refused before it reached the job (a viewer's, say)."""

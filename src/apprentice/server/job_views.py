@@ -24,6 +24,7 @@ from apprentice.sequencing.session import PendingDecision, Session
 from apprentice.server.cell_view import CellView
 from apprentice.server.job_types import ActionError
 from apprentice.server.plain import fits, progress, say
+from apprentice.server.recording import Recording
 from apprentice.site.model import Component, Site
 from apprentice.twin.base import Plan, Twin
 from apprentice.twin.world import WorldState
@@ -80,6 +81,7 @@ class JobViews:
     decision_id: int | None
     actions: collections.deque[dict[str, Any]]
     decision_version: int
+    recording: Recording
     _decision_print: str | None
     version_note: str
     preview_plan: Plan | None
@@ -149,6 +151,11 @@ class JobViews:
                 ) from None
             self._cell_index = self.site_index
             self._plan_previews.clear()
+            devices = self.cell_view.to_json()["devices"]
+            self.recording.limits = {
+                name: {"joints": d["joints"], "lower": d["lower"], "upper": d["upper"]}
+                for name, d in devices.items()
+            }
         return self.cell_view
 
     def _joints(self, view: CellView) -> dict[str, list[float]]:

@@ -29,6 +29,15 @@ def is_loopback(host: str) -> bool:
         return False
 
 
+def check_record_path(record: str) -> None:
+    """``--record FILE``: its folder must exist (the file is written when the job stops)."""
+    folder = Path(record).expanduser().resolve().parent
+    if not folder.is_dir():
+        raise InputError(f"{record}: folder {folder} does not exist", field="--record")
+    if Path(record).is_dir():
+        raise InputError(f"{record} is a folder, not a file", field="--record")
+
+
 def parse_proxies(forwarded_allow_ips: str | None) -> list[str]:
     """The proxy addresses (or networks) of ``--forwarded-allow-ips``, checked."""
     proxies = [ip.strip() for ip in (forwarded_allow_ips or "").split(",") if ip.strip()]
@@ -75,6 +84,7 @@ def serve(
     allowed_origins: Sequence[str] | None = None,
     confirm_targets: bool = True,
     forwarded_allow_ips: str | None = None,
+    record: str | None = None,
 ) -> int:
     """Serve the operator app for ``options`` until stopped; the exit status."""
     try:
@@ -99,6 +109,8 @@ def serve(
         check_kb_path(options.kb)
         users = UserStore(users_path)
         parse_proxies(forwarded_allow_ips)
+        if record is not None:
+            check_record_path(record)
         twin = options.twin or os.environ.get("APPRENTICE_TWIN") or "kinematic"
         journal = None
         if options.journal:
@@ -132,6 +144,7 @@ def serve(
             journal=journal,
             proposal_policy=learning,
             approval_policy=approval,
+            record=record,
         )
         config = uvicorn_config(app, host, port, forwarded_allow_ips, log_level="info")
     except ApprenticeError as exc:
