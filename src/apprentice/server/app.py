@@ -45,8 +45,8 @@ from apprentice.server.routes.decisions import register_decision_routes
 from apprentice.server.routes.job import register_job_routes
 from apprentice.server.routes.knowledge import register_knowledge_routes
 from apprentice.server.routes.live import register_live_routes
-from apprentice.server.routes.playback import register_playback_routes
 from apprentice.server.routes.plans import register_plan_routes
+from apprentice.server.routes.playback import register_playback_routes
 from apprentice.server.routes.static import STATIC, register_static_routes
 from apprentice.server.users import UserStore
 from apprentice.site.model import Site
