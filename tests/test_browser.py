@@ -482,8 +482,8 @@ def test_keyboard_race_pause_and_resync_after_a_restart(browser: Browser, tmp_pa
     sue = _sign_in(browser, served, "sue", viewport={"width": 1280, "height": 820})
     try:
         # Accessibility: tab roles, named canvas, labels, a live region, focus on the action.
-        assert alice.locator('[role="tablist"] [role="tab"]').count() == 4
-        assert alice.locator('[role="tabpanel"]').count() == 4
+        assert alice.locator('[role="tablist"] [role="tab"]').count() == 5
+        assert alice.locator('[role="tabpanel"]').count() == 5
         alice.wait_for_selector('[data-testid="twin-canvas"][aria-label*="Cell of"]')
         unlabeled = alice.evaluate(
             """() => [...document.querySelectorAll('#main input, #main select')]

@@ -316,7 +316,7 @@ def test_tablet_keyboard_and_axe(browser: Browser, taught: Station) -> None:
         findings += _axe(alice, "another plan")
 
         # Panes: reachable by Tab and scrollable by keys; each tab passes axe.
-        for tab in ("log", "metrics", "knowledge", "actions"):
+        for tab in ("log", "metrics", "knowledge", "actions", "playback"):
             alice.get_by_test_id(f"tab-{tab}").click()
             alice.wait_for_timeout(100)
             findings += _axe(alice, f"tab {tab}")
@@ -338,6 +338,61 @@ def test_tablet_keyboard_and_axe(browser: Browser, taught: Station) -> None:
         assert alice.get_by_test_id("approve").is_disabled()
         assert alice.get_by_test_id("choice-select").is_disabled()
         assert alice.get_by_test_id("stop").is_enabled()
+        assert alice.errors == []  # type: ignore[attr-defined]
+    finally:
+        alice.context.close()
+
+
+# -- playback -------------------------------------------------------------------------------
+def test_playback_scrubs_a_recorded_job(browser: Browser, taught: Station) -> None:
+    alice = _sign_in(browser, taught, "alice", viewport={"width": 1280, "height": 820})
+    try:
+        alice.wait_for_selector('[data-testid="twin-canvas"]')  # the page asked for the cell
+        for _ in range(10):
+            d = taught.state()["decision"]
+            taught.answer(
+                "bob", "approve-with-plan" if "approve_with_plan" in d["verbs"] else "approve"
+            )
+        recorded = httpx.get(f"{taught.url}/api/playback", headers=taught.headers("bob")).json()
+        entries = recorded["entries"]
+        motions = [i for i, e in enumerate(entries) if e["kind"] == "motion"]
+        assert motions and any(e["kind"] == "joint_state" for e in entries)
+        alice.get_by_test_id("tab-playback").click()
+        timeline = alice.get_by_test_id("timeline")
+        alice.wait_for_function(
+            "(n) => Number(document.querySelector('[data-testid=timeline]').max) === n - 1",
+            arg=len(entries),
+        )
+        now = alice.get_by_test_id("playback-now")
+        # Scrub by keyboard: Home is the first thing recorded, End the last.
+        timeline.focus()
+        alice.keyboard.press("Home")
+        assert now.get_attribute("data-seq") == str(entries[0]["seq"])
+        assert now.inner_text().startswith(f"1 of {len(entries)}")
+        alice.keyboard.press("End")
+        assert now.get_attribute("data-seq") == str(entries[-1]["seq"])
+        # Back to the first motion: what ran, on which arm, and the joints against limits.
+        alice.keyboard.press("Home")
+        for _ in range(motions[0]):
+            alice.keyboard.press("ArrowRight")
+        first = entries[motions[0]]
+        assert now.get_attribute("data-kind") == "motion"
+        assert first["primitive"] in now.inner_text() and first["device"] in now.inner_text()
+        rows = alice.get_by_test_id("joint-row")
+        assert rows.count() > 0
+        joint_states = [e for e in entries[: motions[0] + 1] if e["kind"] == "joint_state"]
+        if joint_states:  # the joints shown are the last recorded up to that moment
+            shown = joint_states[-1]["devices"]
+            assert rows.count() == sum(len(q) for q in shown.values())
+        for i in range(rows.count()):
+            cells = rows.nth(i).locator("td").all_inner_texts()
+            value, low, high = (float(cells[k]) for k in (2, 3, 4))
+            assert low - 1e-3 <= value <= high + 1e-3, cells
+        # The download is the same recording, as MCAP.
+        with alice.expect_download() as download:
+            alice.get_by_test_id("playback-download").click()
+        path = download.value.path()
+        assert path is not None and Path(path).read_bytes()[:8] == b"\x89MCAP0\r\n"
         assert alice.errors == []  # type: ignore[attr-defined]
     finally:
         alice.context.close()

@@ -215,6 +215,7 @@ function applyState(msg) {
   renderMetrics(state);
   renderActions(state);
   maybeRefreshKnowledge(state);
+  if (!$("pane-playback").hidden && state.job.steps !== app.playbackSteps) loadPlayback();
   if (state.job.site_index !== app.siteIndex) loadSite(state.job.site_index);
   else schedule3D();
 }
@@ -698,6 +699,67 @@ async function halt(route) {
   else { message((r.data && r.data.detail) || `refused (${r.status})`, "warning"); $("message").dataset.status = String(r.status); }
 }
 
+// -- playback: what the robot did, scrubbed on a timeline -------------------------------------
+async function loadPlayback() {
+  app.playbackSteps = app.state ? app.state.job.steps : 0;
+  const r = await api("/api/playback?limit=20000");
+  if (!r.ok) { message((r.data && r.data.detail) || `playback: refused (${r.status})`, "warning"); return; }
+  const atEnd = !app.playback || Number($("timeline").value) >= app.playback.entries.length - 1;
+  app.playback = r.data;
+  const n = r.data.entries.length;
+  $("timeline").max = String(Math.max(n - 1, 0));
+  $("playback-count").textContent = `${n} entries (${r.data.entries.filter((e) => e.kind === "motion").length} motions)`;
+  if (atEnd) $("timeline").value = String(Math.max(n - 1, 0));
+  showPlayback(Number($("timeline").value));
+}
+
+function describeEntry(e) {
+  const at = (e.time || "").slice(11, 19);
+  if (e.kind === "decision") return `${at} · ${e.user} ${String(e.verb || "").replaceAll("_", " ")}${e.decision ? ` decision ${e.decision}` : ""}${e.version !== undefined ? ` (version ${e.version})` : ""}: ${e.result}${e.message ? ` — ${e.message}` : ""}`;
+  if (e.kind === "motion") return `${at} · step ${e.step}: ${e.primitive} on ${e.device} (${e.joint_trajectory.length} joint points, plan ${e.plan}) ${e.success ? "ran" : "failed: " + e.outcome}`;
+  return `${at} · joint state after step ${e.step}`;
+}
+
+function showPlayback(index) {
+  const p = app.playback;
+  if (!p || !p.entries.length) { $("playback-now").textContent = "Nothing recorded yet."; return; }
+  const i = Math.min(Math.max(index, 0), p.entries.length - 1);
+  const entry = p.entries[i];
+  $("playback-now").textContent = `${i + 1} of ${p.entries.length} · ${describeEntry(entry)}`;
+  $("playback-now").dataset.seq = String(entry.seq);
+  $("playback-now").dataset.kind = entry.kind;
+  // The joint angles at that moment: the last joint state recorded up to it.
+  let joints = null;
+  for (let k = i; k >= 0 && !joints; k -= 1) if (p.entries[k].kind === "joint_state") joints = p.entries[k].devices;
+  const rows = [];
+  for (const [device, q] of Object.entries(joints || {})) {
+    const lim = p.limits[device] || { joints: [], lower: [], upper: [] };
+    q.forEach((v, j) => {
+      const lo = lim.lower[j], hi = lim.upper[j];
+      const share = lo !== undefined && hi > lo ? (v - lo) / (hi - lo) : null;
+      const near = share !== null && (share < 0.05 || share > 0.95);
+      rows.push(el("tr", { class: near ? "near-limit" : "", "data-testid": "joint-row" },
+        el("td", { text: device }), el("td", { text: lim.joints[j] || `q${j}` }),
+        el("td", { text: v.toFixed(3) }), el("td", { text: lo === undefined ? "–" : lo.toFixed(3) }),
+        el("td", { text: hi === undefined ? "–" : hi.toFixed(3) }),
+        el("td", { text: share === null ? "–" : `${Math.round(share * 100)} %${near ? " (near a limit)" : ""}` })));
+    });
+  }
+  $("joint-body").replaceChildren(...rows);
+  if (joints && app.twin && app.twin.ok) { app.twin._setJoints(joints); app.twin.requestRender(); }
+}
+
+async function downloadPlayback() {
+  const response = await fetch("/api/playback.mcap", { headers: { Authorization: `Bearer ${app.token}` } });
+  if (!response.ok) { message(`Download refused (${response.status}).`, "warning"); return; }
+  const url = URL.createObjectURL(await response.blob());
+  const a = el("a", { href: url, download: "apprentice-job.mcap" });
+  document.body.appendChild(a);
+  a.click();
+  a.remove();
+  setTimeout(() => URL.revokeObjectURL(url), 10_000);
+}
+
 // -- log ---------------------------------------------------------------------------------------
 async function renderLog(state) {
   const tail = state.log;
@@ -909,6 +971,8 @@ function selectTab(tab, focus = false) {
   for (const pane of document.querySelectorAll(".tabpane")) pane.hidden = pane.dataset.pane !== tab.dataset.tab;
   if (focus) tab.focus();
   if (tab.dataset.tab === "knowledge") maybeRefreshKnowledge(app.state, true);
+  if (tab.dataset.tab === "playback") loadPlayback();
+  else if (app.twin && app.twin.ok && app.playback) { app.twin.stateKey = null; schedule3D(); } // live joints again
 }
 
 // A shortcut whose button is disabled says why, as the button's tooltip does.
@@ -1009,6 +1073,9 @@ function wire() {
   $("decision").addEventListener("pointerdown", remember, true);
   $("decision").addEventListener("keydown", (e) => { if (e.key === "Enter" || e.key === " ") remember(); }, true);
   $("kb-refresh").addEventListener("click", () => maybeRefreshKnowledge(app.state, true));
+  $("timeline").addEventListener("input", () => showPlayback(Number($("timeline").value)));
+  $("playback-refresh").addEventListener("click", loadPlayback);
+  $("playback-download").addEventListener("click", downloadPlayback);
   $("kb-session").addEventListener("change", () => maybeRefreshKnowledge(app.state, true));
   $("kb-query").addEventListener("input", () => maybeRefreshKnowledge(app.state, true));
 }
