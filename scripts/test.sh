@@ -18,10 +18,12 @@ if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
 fi
 
 # npm packages the browser tests inject into the page (axe-core for the accessibility
-# checks), installed here into .cache/npm: the tests run without internet and find
-# them there (tests/test_browser_station.py; with CI=true a missing one fails).
-NPM_PACKAGES="axe-core@4.14.1"
-if command -v npm >/dev/null 2>&1 && [ ! -f .cache/npm/node_modules/axe-core/axe.min.js ]; then
+# checks, iwer to emulate a WebXR headset), installed here into .cache/npm: the tests
+# run without internet and find them there (tests/test_browser_station.py; with
+# CI=true a missing one fails).
+NPM_PACKAGES="axe-core@4.14.1 iwer@2.5.0"
+if command -v npm >/dev/null 2>&1 && { [ ! -f .cache/npm/node_modules/axe-core/axe.min.js ] ||
+  [ ! -f .cache/npm/node_modules/iwer/build/iwer.min.js ]; }; then
   echo "installing npm packages into .cache/npm: $NPM_PACKAGES"
   npm install --silent --no-audit --no-fund --no-save --prefix .cache/npm $NPM_PACKAGES
 fi

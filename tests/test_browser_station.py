@@ -43,6 +43,7 @@ CHROMIUM_ARGS = [
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 NPM = Path(os.environ.get("APPRENTICE_NPM", Path(__file__).resolve().parents[1] / ".cache/npm"))
 AXE = NPM / "node_modules" / "axe-core" / "axe.min.js"
+IWER = NPM / "node_modules" / "iwer" / "build" / "iwer.min.js"
 TIMEOUT_MS = 15_000
 
 
@@ -396,3 +397,65 @@ def test_playback_scrubs_a_recorded_job(browser: Browser, taught: Station) -> No
         assert alice.errors == []  # type: ignore[attr-defined]
     finally:
         alice.context.close()
+
+
+# -- the immersive view (WebXR, emulated by iwer) -------------------------------------------
+def _trigger(page: Page, hand: str) -> None:
+    """Pull and release a controller's trigger (a WebXR select) on the emulated headset."""
+    page.evaluate(f"() => window.__xr.controllers.{hand}.updateButtonValue('trigger', 1)")
+    page.wait_for_timeout(150)
+    page.evaluate(f"() => window.__xr.controllers.{hand}.updateButtonValue('trigger', 0)")
+
+
+def test_immersive_view_starts_under_iwer_and_the_controllers_answer(
+    browser: Browser, taught: Station
+) -> None:
+    if not IWER.exists():
+        _unavailable(f"{IWER} is missing (scripts/test.sh installs npm iwer into .cache/npm)")
+    context = browser.new_context(viewport={"width": 1280, "height": 820})
+    context.add_init_script(path=str(IWER))
+    context.add_init_script(
+        script="""window.__xr = new IWER.XRDevice(IWER.metaQuest3);
+            window.__xr.installRuntime({forceInstall: true});"""
+    )
+    page = context.new_page()
+    page.set_default_timeout(TIMEOUT_MS)
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    try:
+        page.goto(taught.url + "/")
+        page.get_by_test_id("token-input").fill(taught.tokens["alice"])
+        page.get_by_test_id("sign-in").click()
+        page.wait_for_selector('[data-testid="connection"][data-state="live"]')
+        page.wait_for_selector('[data-testid="twin-canvas"]')
+        page.get_by_test_id("enter-xr").click()
+        page.wait_for_selector('body[data-xr="immersive"]')
+        page.wait_for_function("() => window.apprentice.twin.xrFrames > 5")  # frames drawn
+        assert page.evaluate("() => window.apprentice.twin.renderer.xr.isPresenting")
+        d = taught.state()["decision"]
+        assert d["kind"] == "target"
+        _trigger(page, "right")  # approve: the target
+        _wait_shown(page, d["id"] + 1, 0)
+        d = taught.state()["decision"]
+        assert d["kind"] == "choose" and d["proposal"]["plan"]
+        page.wait_for_selector('[data-testid="decision-panel"][data-settled="1"]')
+        _trigger(page, "left")  # no: another plan for the proposal
+        _wait_shown(page, d["id"], d["version"] + 1)
+        now = taught.state()["decision"]
+        assert now["proposal"]["plan"]["hash"] != d["proposal"]["plan"]["hash"]
+        steps = taught.state()["job"]["steps"]
+        _trigger(page, "right")  # approve the proposal with the plan now shown
+        page.wait_for_function(
+            "(id) => document.querySelector('[data-testid=decision-panel]').dataset.decisionId"
+            " !== String(id)",
+            arg=d["id"],
+        )
+        assert taught.state()["job"]["steps"] == steps + 1
+        assert page.evaluate("() => window.apprentice.xrSelects") == 3
+        # The headset ends the session (its own menu: iwer's view covers the page).
+        page.evaluate("() => window.apprentice.twin.xrSession.end()")
+        page.wait_for_selector('body[data-xr=""]')
+        assert not page.evaluate("() => window.apprentice.twin.renderer.xr.isPresenting")
+        assert errors == [], errors
+    finally:
+        context.close()

@@ -107,6 +107,8 @@ async function signIn(token) {
   if (!app.twin) {
     app.twin = new Twin3D($("twin"), { onPick, onHover, label: $("next-label") });
     app.twin.onScrub = (u) => { $("scrub").value = String(Math.round(u * 1000)); };
+    app.twin.onXREnd = () => { document.body.dataset.xr = ""; $("enter-xr").textContent = "Immersive"; };
+    app.twin.xrSupported().then((ok) => { $("enter-xr").hidden = !ok || app.user.role === "viewer"; });
   }
   connect();
   await resync();
@@ -760,6 +762,39 @@ async function downloadPlayback() {
   setTimeout(() => URL.revokeObjectURL(url), 10_000);
 }
 
+// -- immersive view: the controllers answer the decision shown ---------------------------------
+function xrSelect(hand) {
+  const d = app.state && app.state.decision;
+  if (!d) return;
+  app.xrSelects = (app.xrSelects || 0) + 1;
+  // An irreversible step is confirmed on the screen (held), never by one trigger pull.
+  const irreversible = d.kind === "plan" ? d.irreversible : !!(d.proposal && d.proposal.irreversible && d.proposal.plan);
+  if (hand !== "left" && irreversible) {
+    message("Irreversible: confirm it on the screen (hold the button).", "warning");
+    return;
+  }
+  if (hand === "left") {
+    if (d.kind === "plan") act("cancel");
+    else if ((d.verbs || []).includes("another_plan")) act("another_plan");
+    return;
+  }
+  if (d.kind === "target") act("approve");
+  else if (d.kind === "plan") act("approve");
+  else if (d.proposal) act((d.verbs || []).includes("approve_with_plan") ? "approve_with_plan" : "approve");
+}
+
+async function toggleXR() {
+  if (!app.twin) return;
+  if (app.twin.xrSession) { await app.twin.exitXR(); return; }
+  try {
+    await app.twin.enterXR({ onSelect: xrSelect });
+    document.body.dataset.xr = "immersive";
+    $("enter-xr").textContent = "Leave immersive";
+  } catch (error) {
+    message(`The immersive view did not start (${error.message || error}).`, "warning");
+  }
+}
+
 // -- log ---------------------------------------------------------------------------------------
 async function renderLog(state) {
   const tail = state.log;
@@ -1073,6 +1108,7 @@ function wire() {
   $("decision").addEventListener("pointerdown", remember, true);
   $("decision").addEventListener("keydown", (e) => { if (e.key === "Enter" || e.key === " ") remember(); }, true);
   $("kb-refresh").addEventListener("click", () => maybeRefreshKnowledge(app.state, true));
+  $("enter-xr").addEventListener("click", toggleXR);
   $("timeline").addEventListener("input", () => showPlayback(Number($("timeline").value)));
   $("playback-refresh").addEventListener("click", loadPlayback);
   $("playback-download").addEventListener("click", downloadPlayback);

@@ -605,6 +605,68 @@ export class Twin3D {
     }
   }
 
+  // -- immersive view (the paper's VR): WebXR on the same scene ------------------------
+  // The cell is z-up; WebXR is y-up with the floor at y = 0: the scene turns about x
+  // and stands a little in front of the viewer. The controllers answer the decision:
+  // the right trigger approves what is shown, the left trigger says no (cancel the
+  // plan, or another plan for a proposal). In the headset the view renders every frame
+  // (the headset asks for frames); on screen it renders on change again.
+  async xrSupported() {
+    try {
+      return !!(this.ok && navigator.xr && await navigator.xr.isSessionSupported("immersive-vr"));
+    } catch {
+      return false;
+    }
+  }
+
+  async enterXR({ onSelect } = {}) {
+    if (!this.ok || this.xrSession) return this.xrSession;
+    const session = await navigator.xr.requestSession("immersive-vr", { optionalFeatures: ["local-floor"] });
+    this.renderer.xr.enabled = true;
+    this.renderer.xr.setReferenceSpaceType("local-floor");
+    await this.renderer.xr.setSession(session);
+    this.xrSession = session;
+    this.scene.rotation.x = -Math.PI / 2;
+    this.scene.position.set(0, 0, -1.5);
+    this.xrControllers = [0, 1].map((i) => {
+      const controller = this.renderer.xr.getController(i);
+      controller.addEventListener("connected", (e) => { controller.userData.handedness = e.data && e.data.handedness; });
+      controller.addEventListener("select", () => onSelect && onSelect(controller.userData.handedness || (i ? "left" : "right")));
+      this.scene.add(controller);
+      return controller;
+    });
+    this.renderer.setAnimationLoop((time) => this._renderXR(time));
+    session.addEventListener("end", () => this._leftXR());
+    return session;
+  }
+
+  async exitXR() {
+    if (this.xrSession) await this.xrSession.end();
+  }
+
+  _renderXR(time) {
+    if (this.playing && this.plans.length) {
+      const duration = Math.max(...this.plans.map((p) => p.duration));
+      this.u = Math.min((time - this.playStart) / 1000 / duration, 1);
+      if (this.u >= 1) this.playing = false;
+    }
+    for (const plan of this.plans) this._pose(plan, this.u);
+    this.xrFrames = (this.xrFrames || 0) + 1;
+    this.renderer.render(this.scene, this.camera);
+  }
+
+  _leftXR() {
+    this.renderer.setAnimationLoop(null);
+    for (const c of this.xrControllers || []) this.scene.remove(c);
+    this.xrControllers = [];
+    this.xrSession = null;
+    this.renderer.xr.enabled = false;
+    this.scene.rotation.x = 0;
+    this.scene.position.set(0, 0, 0);
+    if (this.onXREnd) this.onXREnd();
+    this._resize();
+  }
+
   scrub(u) {
     this.playing = false;
     this.u = Math.min(Math.max(u, 0), 1);
