@@ -262,3 +262,21 @@ def test_real_server_caps_bodies_limits_sign_ins_and_closes_removed_users(
     frame, seconds = asyncio.run(removed_is_closed())
     assert frame is not None and frame.code == 1008 and frame.reason == "user removed"
     assert seconds < 10
+
+
+def test_serve_refuses_bad_proxy_addresses_and_record_paths(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from apprentice.cli import main
+
+    site = Path(__file__).resolve().parents[1] / "examples" / "sheathing.yaml"
+    kb = tmp_path / "kb.sqlite"
+    base = ["serve", str(site), "--kb", str(kb), "--users", str(tmp_path / "users.json")]
+    assert main([*base, "--forwarded-allow-ips", "10.0.0.1,bogus"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        "apprentice: error: --forwarded-allow-ips: 'bogus' is not an IP address or network"
+    ]
+    assert main([*base, "--record", str(tmp_path / "no" / "job.mcap")]) == 2
+    assert "--record" in capsys.readouterr().err
+    assert not kb.exists()  # nothing changed
