@@ -1,8 +1,8 @@
 """Approve -> next decision painted, in Debian Chromium, with many operators connected.
 
-The taught two-panel job is served by a real uvicorn; ``operators - 1`` WebSocket
-clients (the other operators' pages: each receives every state) stay connected
-while one Chromium page approves every decision by clicks (holding the button
+The taught two-panel job is served by ``apprentice serve`` in a process of its own;
+``operators - 1`` WebSocket clients (the other operators' pages: each receives every
+state) stay connected while one Chromium page approves every decision by clicks (holding the button
 for irreversible steps). The page itself measures, per approval:
 
 * ``painted_ms``: click to the frame with the next decision painted (a
@@ -18,21 +18,26 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import socket
 import statistics
+import subprocess
 import sys
 import tempfile
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
+import httpx
+
 from apprentice.jobs.run import run_site
 from apprentice.knowledge.kb import open_kb
-from apprentice.server.app import create_app
 from apprentice.server.users import UserStore
+from apprentice.site.file import write_site
 
-from builders import sheathing_teacher, start_uvicorn, two_panel_sheathing
+from builders import sheathing_teacher, two_panel_sheathing
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = [
@@ -109,15 +114,41 @@ class Listeners:
         self.loop.close()
 
 
+def _serve(tmp: Path, port: int) -> subprocess.Popen[bytes]:
+    """``apprentice serve`` in a process of its own (as on site): the taught job."""
+    site, kb = tmp / "site.yaml", tmp / "kb.sqlite"
+    write_site(two_panel_sheathing(), site)
+    taught = open_kb(kb)
+    run_site(two_panel_sheathing(), sheathing_teacher(), taught)  # every step proposed
+    taught.close()
+    command = [sys.executable, "-m", "apprentice.cli", "serve", str(site), "--kb", str(kb)]
+    command += ["--users", str(tmp / "users.json"), "--port", str(port)]
+    server = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        try:
+            if httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=1).status_code == 200:
+                return server
+        except httpx.HTTPError:
+            time.sleep(0.2)
+    server.kill()
+    raise RuntimeError("apprentice serve did not start")
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
 def run_once(browser_type: Any, operators: int, webgl: bool) -> dict[str, Any]:
-    with tempfile.TemporaryDirectory() as tmp:
-        users = UserStore(Path(tmp) / "users.json")
+    with tempfile.TemporaryDirectory() as folder:
+        tmp = Path(folder)
+        users = UserStore(tmp / "users.json")
         tokens = [users.add(f"op{i}", "operator") for i in range(operators)]
-        kb = open_kb(None)
-        run_site(two_panel_sheathing(), sheathing_teacher(), kb)  # every step proposed
-        app = create_app([two_panel_sheathing()], kb, users)
-        server, thread, sock = start_uvicorn(app, grace=1.0)
-        url = f"http://127.0.0.1:{sock.getsockname()[1]}"
+        port = _free_port()
+        server = _serve(tmp, port)
+        url = f"http://127.0.0.1:{port}"
         listeners = Listeners(url, tokens[1:])
         args = CHROMIUM_ARGS + (WEBGL_ARGS if webgl else ["--disable-webgl"])
         browser = browser_type.launch(executable_path=CHROMIUM, args=args, headless=True)
@@ -170,9 +201,8 @@ def run_once(browser_type: Any, operators: int, webgl: bool) -> dict[str, Any]:
         finally:
             browser.close()
             listeners.stop()
-            server.should_exit = True
-            thread.join(timeout=10)
-            sock.close()
+            server.terminate()
+            server.wait(timeout=30)
         return {
             "webgl": renderer if webgl else None,
             "approvals": approvals,
