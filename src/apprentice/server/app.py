@@ -9,7 +9,9 @@ saying who took it.
 
 Every route except the page, its static files, ``/api/health`` and the OpenAPI
 schema needs a bearer token (``users.py``); the WebSocket takes the token as a
-``token`` query parameter and checks ``Origin``. Viewers read, operators act,
+subprotocol (``apprentice.token.<token>``, never in the URL) and checks ``Origin``.
+Every answer to a decision names the version it answers (If-Match or ``?version=``),
+and an approval of a motion the plan's content hash. Viewers read, operators act,
 supervisors also switch the auto-approval policy.
 
 The app is put together here (:func:`create_app`: middleware, log redaction,
@@ -24,6 +26,7 @@ import contextlib
 import logging
 import re
 from collections.abc import AsyncIterator, Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 from fastapi import FastAPI, Request
@@ -43,6 +46,7 @@ from apprentice.server.routes.job import register_job_routes
 from apprentice.server.routes.knowledge import register_knowledge_routes
 from apprentice.server.routes.live import register_live_routes
 from apprentice.server.routes.plans import register_plan_routes
+from apprentice.server.routes.playback import register_playback_routes
 from apprentice.server.routes.static import STATIC, register_static_routes
 from apprentice.server.users import UserStore
 from apprentice.site.model import Site
@@ -53,7 +57,7 @@ __all__ = ["STATIC", "Job", "RedactTokens", "create_app"]
 
 
 class RedactTokens(logging.Filter):
-    """Keep WebSocket tokens (``/ws?token=...``) out of the server's logs."""
+    """Keep tokens sent in a URL (``/ws?token=...``, refused) out of the server's logs."""
 
     _TOKEN = re.compile(r"(token=)[^&\s\"']+")
 
@@ -80,12 +84,14 @@ def create_app(
     proposal_policy: Any = None,
     approval_policy: ApprovalPolicy | None = None,
     robot: str | None = None,
+    record: str | Path | None = None,
 ) -> FastAPI:
     """The operator app for ``sites`` (run one after another) on ``kb``.
 
     ``allowed_origins`` lists the origins a WebSocket may come from (e.g.
     ``http://127.0.0.1:8000``); None allows only the server's own origin (the
-    Origin's host:port must equal the Host header).
+    Origin's host:port must equal the Host header). ``record`` names the MCAP file the
+    job's recording (decisions, motions, joint states) is written to when it stops.
     """
     job = Job(
         sites,
@@ -108,6 +114,12 @@ def create_app(
             if not any(isinstance(f, RedactTokens) for f in server_log.filters):
                 server_log.addFilter(RedactTokens())
         yield
+        if record is not None:
+            with open(record, "wb") as out:
+                written = job.recording.write_mcap(out)
+            logging.getLogger("apprentice.server").info(
+                "recording: %d messages written to %s", written, record
+            )
         job.close()
 
     app = FastAPI(
@@ -145,5 +157,6 @@ def create_app(
     register_knowledge_routes(app, job, hub)
     register_decision_routes(app, job, hub)
     register_plan_routes(app, job, hub)
+    register_playback_routes(app, job)
     register_live_routes(app, job, hub, users, origins)
     return app

@@ -34,10 +34,12 @@ from apprentice.sequencing.events import (
 from apprentice.sequencing.metrics import Counts
 from apprentice.sequencing.session import PendingDecision, Session, StepJournal
 from apprentice.server.cell_view import CellView
+from apprentice.server.job_answers import ANOTHER_PLAN, JobAnswers
 from apprentice.server.job_controls import JobControls
 from apprentice.server.job_types import ActionError, Snapshot, _now, _Taken
 from apprentice.server.job_views import JobViews
 from apprentice.server.plain import say_step
+from apprentice.server.recording import Recording
 from apprentice.server.users import User
 from apprentice.site.model import Site
 from apprentice.twin import make_twin
@@ -66,7 +68,7 @@ VERB_WORDS = {
     "approve_with_plan": "approved it and its plan",
     "reject": "chose another primitive",
     "demonstrate": "chose a primitive",
-    "another_plan": "asked for another plan",
+    "another_plan": ANOTHER_PLAN,
     "use_plan": "went back to an earlier plan",
     "cancel": "cancelled the choice",
     "reselect_target": "picked another target",
@@ -74,7 +76,7 @@ VERB_WORDS = {
 }
 
 
-class Job(JobControls, JobViews):
+class Job(JobControls, JobAnswers, JobViews):
     """The served job: the sites one after another on one knowledge base.
 
     All mutation goes through :meth:`act` and :meth:`set_policy` under ``lock``;
@@ -150,11 +152,17 @@ class Job(JobControls, JobViews):
         self.cell_view: CellView | None = None
         self._cell_index = -1
         self._plan_previews: dict[int, dict[str, Any] | None] = {}
+        #: set by another plan / an earlier plan: the next pending decision keeps the number
+        self._same_decision: str | None = None
+        #: playback: decisions, executed motions and joint states (``recording.py``)
+        self.recording = Recording()
+        self._offered: Plan | None = None  # the plan last offered (what an approval runs)
         self._start_next()
         if journal is not None and self.decision_id is not None:
             restored = journal.restored_decision(self.site_index)
             if restored is not None:
                 self.decision_seq = self.decision_id = restored
+                self.decision_version = journal.restored_version(self.site_index)
             self._restore_shown_before(journal)
 
     def _shown_before(self) -> dict[str, int] | None:
@@ -230,6 +238,15 @@ class Job(JobControls, JobViews):
     def _sync_pending(self) -> None:
         pending = self.session.pending if self.session is not None else None
         key = None if pending is None else (self.site_index, pending.id)
+        same, self._same_decision = self._same_decision, None
+        if key != self._pending_key and same is not None and pending is not None:
+            # Another plan for the same choice: the decision the pages show goes on,
+            # at its next version (an approval of the plan shown before is refused).
+            self._pending_key = key
+            self.decision_version += 1
+            self.version_note = same
+            self._decision_print = None
+            return
         if key != self._pending_key:
             self._pending_key = key
             self.decision_version = 0
@@ -269,6 +286,7 @@ class Job(JobControls, JobViews):
             if record.decided_by != "default":
                 self.kb_records += 1
             self.workpiece_steps[key] = self.workpiece_steps.get(key, 0) + 1
+            self._record_step(line)
             said = say_step(line, self.sites[index])
             if said is not None:
                 self._say(said)
@@ -282,6 +300,7 @@ class Job(JobControls, JobViews):
                 if material is not None:
                     self.used_materials.add((index, material))
         elif isinstance(event, PlanProposed):
+            self._offered = event.plan
             decision = event.decision
             component = decision.parameters.get("component")
             if decision.chosen == "Reach(material)" and isinstance(component, str):
@@ -304,7 +323,15 @@ class Job(JobControls, JobViews):
         target: str | None = None,
         version: int | None = None,
         alternative: int | None = None,
+        plan_hash: str | None = None,
     ) -> Snapshot:
+        """Answer decision ``decision`` at ``version`` (the one the person saw).
+
+        Without a version the answer is 428, on another version 409 naming what
+        changed; approving a plan also needs the plan's content hash
+        (``plan_hash``, the ``hash`` of the plan shown), so a person approves
+        exactly the motion they saw.
+        """
         with self.lock:
             entry: dict[str, Any] = {
                 "time": _now(),
@@ -322,7 +349,17 @@ class Job(JobControls, JobViews):
             if parameters:
                 entry["parameters"] = dict(parameters)
             try:
-                self._act(user, verb, decision, choice, parameters, target, version, alternative)
+                self._act(
+                    user,
+                    verb,
+                    decision,
+                    choice,
+                    parameters,
+                    target,
+                    version,
+                    alternative,
+                    plan_hash,
+                )
             except ActionError as error:
                 entry.update(result="refused", status=error.status, message=str(error))
                 self._note(entry)
@@ -359,6 +396,7 @@ class Job(JobControls, JobViews):
         target: str | None,
         version: int | None = None,
         alternative: int | None = None,
+        plan_hash: str | None = None,
     ) -> None:
         if self.halt is not None:
             halt = self.halt
@@ -393,7 +431,14 @@ class Job(JobControls, JobViews):
             changed = self._what_changed(decision)
             raise ActionError(409, message, pending=current, changed=changed)
         self.snapshot()  # the version below is the one every page was last sent
-        if version is not None and version != self.decision_version:
+        if version is None:
+            raise ActionError(
+                428,
+                f"name the version of decision {decision} you saw "
+                f"(If-Match or ?version=; it is {self.decision_version} now)",
+                pending=current,
+            )
+        if version != self.decision_version:
             raise ActionError(
                 409,
                 f"decision {decision} changed after you saw it ({self.version_note}); "
@@ -405,6 +450,7 @@ class Job(JobControls, JobViews):
                     "what": self.version_note,
                 },
             )
+        self._check_plan_hash(verb, pending, decision, plan_hash)
         by = user.name
         engine = pending.id
         steps_before = session.steps
@@ -413,6 +459,9 @@ class Job(JobControls, JobViews):
                 session.approve(by=by, decision=engine)
             elif verb == "approve_with_plan":
                 self._approve_with_plan(session, pending, by)
+            elif verb == "another_plan" and pending.kind == "choose":
+                self._another_preview(session, pending, user)
+                return
             elif verb == "another_plan":
                 session.another_plan(by=by, decision=engine)
             elif verb == "use_plan":
@@ -439,11 +488,16 @@ class Job(JobControls, JobViews):
             raise ActionError(422, str(error), kind=error.kind, pending=current) from None
         except InvalidChoiceError as error:
             raise ActionError(400, str(error), error.valid, pending=current) from None
-        self.taken[decision] = _Taken(user.name, verb, _now())
-        if verb in ("another_plan", "use_plan") and pending.plan is not None:
+        replanned = verb in ("another_plan", "use_plan")
+        if replanned:
+            # The same decision with another plan: its number stays, its version moves on.
+            self._same_decision = f"{user.name} {VERB_WORDS[verb]}"
+        else:
+            self.taken[decision] = _Taken(user.name, verb, _now())
+        if replanned and pending.plan is not None:
             self.previous_plans.clear()
             self.previous_plans[decision] = self._plan_json(pending)
-        elif verb not in ("another_plan", "use_plan"):
+        elif not replanned:
             self.previous_plans.clear()
         while len(self.taken) > TAKEN_KEEP:
             self.taken.popitem(last=False)
@@ -453,7 +507,10 @@ class Job(JobControls, JobViews):
         self._auto_current()
         if self.journal is not None:
             self._sync_pending()
-            self.journal.save_decision(self.decision_id, self.site_index, self._shown_before())
+            self.snapshot()  # the version of the decision now pending, as the pages see it
+            self.journal.save_decision(
+                self.decision_id, self.site_index, self._shown_before(), self.decision_version
+            )
 
     def _approve_with_plan(self, session: Session, pending: PendingDecision, by: str) -> None:
         """Approve a proposal and the plan shown with it, as one confirmation.
@@ -520,6 +577,7 @@ class Job(JobControls, JobViews):
         self.action_seq += 1
         entry["seq"] = self.action_seq
         self.actions.append(entry)
+        self.recording.add("decision", {k: v for k, v in entry.items() if k != "seq"})
 
     def refused(self, user: User, verb: str, status: int, message: str) -> None:
         """Note an action refused before it reached the job (a viewer's, say)."""

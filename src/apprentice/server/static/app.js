@@ -5,7 +5,7 @@ const $ = (id) => document.getElementById(id);
 const TOKEN_KEY = "apprentice.token";
 const LOG_ROWS = 400;
 const CHART_MAX = 200;
-const COLORS = { demonstrated: "#d9534f", learned: "#2e86c1", default: "#9aa39d" };
+const COLORS = { demonstrated: "#d9534f", learned: "#1f6fa3", default: "#5f6863" };
 
 //: A decision someone else changed is not actionable for this long (ms): nobody
 //: approves what they have not had time to see.
@@ -13,6 +13,8 @@ const SETTLE_MS = 400;
 //: Holding an irreversible approval this long (ms) confirms it.
 const HOLD_MS = 700;
 const HEARTBEAT_MS = 4000;
+//: A refusal (a warning) stays on screen at least this long (ms), whatever comes next.
+const WARNING_MS = 8000;
 
 const app = {
   token: null,
@@ -42,6 +44,8 @@ const app = {
   twin: null,
   newsSeen: 0,
   resyncs: 0,
+  offline: true,
+  warnedAt: 0,
 };
 window.apprentice = app;
 
@@ -73,6 +77,10 @@ function message(text, kind = "info") {
   const m = $("message");
   m.textContent = text || "";
   m.className = `message ${kind}`;
+  m.dataset.kind = kind;
+  app.warnedAt = kind === "warning" ? performance.now() : 0;
+  // A refusal is said at once (assertive); information waits its turn.
+  m.setAttribute("aria-live", kind === "warning" || kind === "error" ? "assertive" : "polite");
   delete m.dataset.status; // a status describes the message shown, not an earlier one
 }
 
@@ -99,6 +107,8 @@ async function signIn(token) {
   if (!app.twin) {
     app.twin = new Twin3D($("twin"), { onPick, onHover, label: $("next-label") });
     app.twin.onScrub = (u) => { $("scrub").value = String(Math.round(u * 1000)); };
+    app.twin.onXREnd = () => { document.body.dataset.xr = ""; $("enter-xr").textContent = "Immersive"; };
+    app.twin.xrSupported().then((ok) => { $("enter-xr").hidden = !ok || app.user.role === "viewer"; });
   }
   connect();
   await resync();
@@ -125,6 +135,14 @@ function signOut() {
 function setConn(state, text) {
   $("conn").textContent = text;
   $("conn").dataset.state = state;
+  const offline = state !== "live";
+  if (offline !== app.offline) {
+    app.offline = offline;
+    // While the connection is down the page may show an old decision: nothing on it
+    // can be answered (Pause and Stop stay: they are safe and say if they failed).
+    $("offline-banner").hidden = !offline || !app.user;
+    setBusy(app.busy);
+  }
 }
 
 async function resync() {
@@ -137,7 +155,8 @@ async function resync() {
 
 function connect() {
   const scheme = location.protocol === "https:" ? "wss" : "ws";
-  const ws = new WebSocket(`${scheme}://${location.host}/ws?token=${encodeURIComponent(app.token)}`);
+  // The token goes in the Sec-WebSocket-Protocol header, never in the URL (logs, console).
+  const ws = new WebSocket(`${scheme}://${location.host}/ws`, ["apprentice.v1", `apprentice.token.${app.token}`]);
   app.ws = ws;
   setConn("connecting", "connecting…");
   let beat = 0;
@@ -198,22 +217,28 @@ function applyState(msg) {
   renderMetrics(state);
   renderActions(state);
   maybeRefreshKnowledge(state);
+  if (!$("pane-playback").hidden && state.job.steps !== app.playbackSteps) loadPlayback();
   if (state.job.site_index !== app.siteIndex) loadSite(state.job.site_index);
   else schedule3D();
 }
 
-// The 3D view follows one frame later, so the panel with the next decision paints first.
+// The 3D view follows once the page is idle (at most 300 ms later), so the panel with
+// the next decision paints first; it renders only when what it shows changed.
 let pending3D = false;
 function schedule3D() {
   if (pending3D || !app.twin) return;
   pending3D = true;
-  requestAnimationFrame(() => setTimeout(() => {
+  const run = () => {
     pending3D = false;
     if (app.state) {
       app.twin.update(app.state);
       $("twin-summary").textContent = app.twin.summary();
     }
-  }, 0));
+  };
+  requestAnimationFrame(() => {
+    if (window.requestIdleCallback) requestIdleCallback(run, { timeout: 300 });
+    else setTimeout(run, 0);
+  });
 }
 
 async function loadSite(index) {
@@ -265,12 +290,25 @@ function setBusy(busy) {
   app.busy = busy;
   const viewer = app.user && app.user.role === "viewer";
   const halted = !!(app.state && app.state.halt);
+  const offline = app.offline;
   for (const b of document.querySelectorAll("button.act")) {
-    b.disabled = busy || viewer || halted || b.dataset.blocked === "1";
+    b.disabled = busy || viewer || halted || offline || b.dataset.blocked === "1";
     if (viewer) b.title = "viewers cannot act";
+    else if (offline) b.title = "no connection to the server";
     else if (halted) b.title = "paused: a supervisor resumes";
   }
-  if (viewer) for (const s of document.querySelectorAll("#decision select")) s.disabled = true;
+  for (const s of document.querySelectorAll("#decision select")) s.disabled = !!(viewer || offline);
+  if (!busy && !offline) refocus();
+}
+
+// Focus goes to the decision's first action, unless a person is elsewhere on purpose
+// (typing, or in another part of the page): a keyboard user never starts from the top.
+function refocus() {
+  const a = document.activeElement;
+  const lost = !a || a === document.body || a.disabled || a.closest("[hidden]") !== null || a.offsetParent === null;
+  if (!lost) return;
+  const target = primaryButton(app.state && app.state.decision);
+  if (target && !target.disabled && app.user && app.user.role !== "viewer") target.focus({ preventScroll: true });
 }
 
 function primaryButton(d) {
@@ -358,6 +396,8 @@ function announce(state, d) {
 
 function noteOthers(state, previous) {
   if (!previous || app.click) return;
+  // A refusal stays readable: news of the change that caused it does not replace it.
+  if (performance.now() - app.warnedAt < WARNING_MS) return;
   const last = state.actions[state.actions.length - 1];
   if (last && last.result === "ok" && app.user && last.user !== app.user.name) {
     const what = last.choice || last.target || "";
@@ -422,6 +462,7 @@ function renderChoose(d) {
       (withPlan ? "Approve and run " : "Approve ");
     setHold(approve, proposal.irreversible && withPlan);
     $("proposal-irreversible").hidden = !(proposal.irreversible && withPlan);
+    $("another-proposal-plan").hidden = !(withPlan && (d.verbs || []).includes("another_plan"));
     $("preview-row").hidden = !withPlan;
   }
   renderChoices(d);
@@ -535,7 +576,13 @@ async function act(verb, body) {
   message("");
   let r;
   try {
-    r = await api(`/api/decisions/${d.id}/${ROUTES[verb]}?version=${d.version}`, { method: "POST", body: body === undefined ? undefined : JSON.stringify(body) });
+    // The server takes an answer only for the version shown (If-Match), and an approval
+    // of a motion only for the plan shown (its content hash).
+    const plan = verb === "approve" && d.kind === "plan" ? d.plan : verb === "approve_with_plan" ? (d.proposal || {}).plan : null;
+    const query = plan && plan.hash ? `?plan=${encodeURIComponent(plan.hash)}` : "";
+    r = await api(`/api/decisions/${d.id}/${ROUTES[verb]}${query}`, {
+      method: "POST", headers: { "If-Match": `"${d.version}"` }, body: body === undefined ? undefined : JSON.stringify(body),
+    });
   } catch (error) {
     r = { ok: false, status: 0, data: { detail: `no connection to the server (${error})` } };
   }
@@ -553,7 +600,7 @@ async function act(verb, body) {
     let text = typeof detail === "string" ? detail : JSON.stringify(detail);
     if (r.status === 409 && changed && changed.what) text = `Not done: ${changed.what} before your click. ${text}`;
     const prefix = r.status === 409 && !changed ? "Conflict: " : r.status === 403 ? "Not allowed: " : r.status === 423 ? "Paused: " : "";
-    message(prefix + text, "error");
+    message(prefix + text, "warning"); // refused: nothing ran; a warning, not news
     $("message").dataset.status = String(r.status);
     if (r.status === 409) resync();
   }
@@ -648,9 +695,104 @@ function onHover(info, event) {
 }
 
 async function halt(route) {
-  const r = await api(`/api/${route}`, { method: "POST" });
+  let r;
+  try { r = await api(`/api/${route}`, { method: "POST" }); } catch (error) { r = { ok: false, status: 0, data: { detail: `no connection to the server (${error})` } }; }
   if (r.ok) applyState(r.data);
-  else message((r.data && r.data.detail) || `refused (${r.status})`, "error");
+  else { message((r.data && r.data.detail) || `refused (${r.status})`, "warning"); $("message").dataset.status = String(r.status); }
+}
+
+// -- playback: what the robot did, scrubbed on a timeline -------------------------------------
+async function loadPlayback() {
+  app.playbackSteps = app.state ? app.state.job.steps : 0;
+  const r = await api("/api/playback?limit=20000");
+  if (!r.ok) { message((r.data && r.data.detail) || `playback: refused (${r.status})`, "warning"); return; }
+  const atEnd = !app.playback || Number($("timeline").value) >= app.playback.entries.length - 1;
+  app.playback = r.data;
+  const n = r.data.entries.length;
+  $("timeline").max = String(Math.max(n - 1, 0));
+  $("playback-count").textContent = `${n} entries (${r.data.entries.filter((e) => e.kind === "motion").length} motions)`;
+  if (atEnd) $("timeline").value = String(Math.max(n - 1, 0));
+  showPlayback(Number($("timeline").value));
+}
+
+function describeEntry(e) {
+  const at = (e.time || "").slice(11, 19);
+  if (e.kind === "decision") return `${at} · ${e.user} ${String(e.verb || "").replaceAll("_", " ")}${e.decision ? ` decision ${e.decision}` : ""}${e.version !== undefined ? ` (version ${e.version})` : ""}: ${e.result}${e.message ? ` — ${e.message}` : ""}`;
+  if (e.kind === "motion") return `${at} · step ${e.step}: ${e.primitive} on ${e.device} (${e.joint_trajectory.length} joint points, plan ${e.plan}) ${e.success ? "ran" : "failed: " + e.outcome}`;
+  return `${at} · joint state after step ${e.step}`;
+}
+
+function showPlayback(index) {
+  const p = app.playback;
+  if (!p || !p.entries.length) { $("playback-now").textContent = "Nothing recorded yet."; return; }
+  const i = Math.min(Math.max(index, 0), p.entries.length - 1);
+  const entry = p.entries[i];
+  $("playback-now").textContent = `${i + 1} of ${p.entries.length} · ${describeEntry(entry)}`;
+  $("playback-now").dataset.seq = String(entry.seq);
+  $("playback-now").dataset.kind = entry.kind;
+  // The joint angles at that moment: the last joint state recorded up to it.
+  let joints = null;
+  for (let k = i; k >= 0 && !joints; k -= 1) if (p.entries[k].kind === "joint_state") joints = p.entries[k].devices;
+  const rows = [];
+  for (const [device, q] of Object.entries(joints || {})) {
+    const lim = p.limits[device] || { joints: [], lower: [], upper: [] };
+    q.forEach((v, j) => {
+      const lo = lim.lower[j], hi = lim.upper[j];
+      const share = lo !== undefined && hi > lo ? (v - lo) / (hi - lo) : null;
+      const near = share !== null && (share < 0.05 || share > 0.95);
+      rows.push(el("tr", { class: near ? "near-limit" : "", "data-testid": "joint-row" },
+        el("td", { text: device }), el("td", { text: lim.joints[j] || `q${j}` }),
+        el("td", { text: v.toFixed(3) }), el("td", { text: lo === undefined ? "–" : lo.toFixed(3) }),
+        el("td", { text: hi === undefined ? "–" : hi.toFixed(3) }),
+        el("td", { text: share === null ? "–" : `${Math.round(share * 100)} %${near ? " (near a limit)" : ""}` })));
+    });
+  }
+  $("joint-body").replaceChildren(...rows);
+  if (joints && app.twin && app.twin.ok) { app.twin._setJoints(joints); app.twin.requestRender(); }
+}
+
+async function downloadPlayback() {
+  const response = await fetch("/api/playback.mcap", { headers: { Authorization: `Bearer ${app.token}` } });
+  if (!response.ok) { message(`Download refused (${response.status}).`, "warning"); return; }
+  const url = URL.createObjectURL(await response.blob());
+  const a = el("a", { href: url, download: "apprentice-job.mcap" });
+  document.body.appendChild(a);
+  a.click();
+  a.remove();
+  setTimeout(() => URL.revokeObjectURL(url), 10_000);
+}
+
+// -- immersive view: the controllers answer the decision shown ---------------------------------
+function xrSelect(hand) {
+  const d = app.state && app.state.decision;
+  if (!d) return;
+  app.xrSelects = (app.xrSelects || 0) + 1;
+  // An irreversible step is confirmed on the screen (held), never by one trigger pull.
+  const irreversible = d.kind === "plan" ? d.irreversible : !!(d.proposal && d.proposal.irreversible && d.proposal.plan);
+  if (hand !== "left" && irreversible) {
+    message("Irreversible: confirm it on the screen (hold the button).", "warning");
+    return;
+  }
+  if (hand === "left") {
+    if (d.kind === "plan") act("cancel");
+    else if ((d.verbs || []).includes("another_plan")) act("another_plan");
+    return;
+  }
+  if (d.kind === "target") act("approve");
+  else if (d.kind === "plan") act("approve");
+  else if (d.proposal) act((d.verbs || []).includes("approve_with_plan") ? "approve_with_plan" : "approve");
+}
+
+async function toggleXR() {
+  if (!app.twin) return;
+  if (app.twin.xrSession) { await app.twin.exitXR(); return; }
+  try {
+    await app.twin.enterXR({ onSelect: xrSelect });
+    document.body.dataset.xr = "immersive";
+    $("enter-xr").textContent = "Leave immersive";
+  } catch (error) {
+    message(`The immersive view did not start (${error.message || error}).`, "warning");
+  }
 }
 
 // -- log ---------------------------------------------------------------------------------------
@@ -864,6 +1006,8 @@ function selectTab(tab, focus = false) {
   for (const pane of document.querySelectorAll(".tabpane")) pane.hidden = pane.dataset.pane !== tab.dataset.tab;
   if (focus) tab.focus();
   if (tab.dataset.tab === "knowledge") maybeRefreshKnowledge(app.state, true);
+  if (tab.dataset.tab === "playback") loadPlayback();
+  else if (app.twin && app.twin.ok && app.playback) { app.twin.stateKey = null; schedule3D(); } // live joints again
 }
 
 // A shortcut whose button is disabled says why, as the button's tooltip does.
@@ -899,9 +1043,10 @@ function shortcut(e) {
   } else if (key === "c" && d.kind === "choose") {
     e.preventDefault();
     $("choice-select").focus();
-  } else if (key === "p" && d.kind === "plan") {
+  } else if (key === "p" && (d.kind === "plan" || (d.verbs || []).includes("another_plan"))) {
     e.preventDefault();
-    if ($("another-plan").disabled) unavailable($("another-plan"));
+    const button = d.kind === "plan" ? $("another-plan") : $("another-proposal-plan");
+    if (button.disabled) unavailable(button);
     else act("another_plan");
   }
 }
@@ -920,6 +1065,7 @@ function wire() {
   holds.set($("approve-proposal"), holdable($("approve-proposal"), () => act($("approve-proposal").dataset.verb || "approve")));
   holds.set($("approve-plan"), holdable($("approve-plan"), () => act("approve")));
   $("another-plan").addEventListener("click", () => act("another_plan"));
+  $("another-proposal-plan").addEventListener("click", () => act("another_plan"));
   $("cancel").addEventListener("click", () => act("cancel"));
   $("choose").addEventListener("click", () => act("demonstrate", choiceBody()));
   $("demonstrate").addEventListener("click", () => act("demonstrate", choiceBody()));
@@ -962,6 +1108,10 @@ function wire() {
   $("decision").addEventListener("pointerdown", remember, true);
   $("decision").addEventListener("keydown", (e) => { if (e.key === "Enter" || e.key === " ") remember(); }, true);
   $("kb-refresh").addEventListener("click", () => maybeRefreshKnowledge(app.state, true));
+  $("enter-xr").addEventListener("click", toggleXR);
+  $("timeline").addEventListener("input", () => showPlayback(Number($("timeline").value)));
+  $("playback-refresh").addEventListener("click", loadPlayback);
+  $("playback-download").addEventListener("click", downloadPlayback);
   $("kb-session").addEventListener("change", () => maybeRefreshKnowledge(app.state, true));
   $("kb-query").addEventListener("input", () => maybeRefreshKnowledge(app.state, true));
 }

@@ -298,6 +298,7 @@ export class Twin3D {
   // -- the model ----------------------------------------------------------------------
   setCell(cell) {
     if (!this.ok) return;
+    this.stateKey = null;
     this.cell = cell;
     if (this.rig) this.world.remove(this.rig.root);
     this.rig = new Rig(cell);
@@ -371,6 +372,14 @@ export class Twin3D {
   // -- live state ---------------------------------------------------------------------
   update(state) {
     if (!this.ok || !this.site) return;
+    // Only a change of what the view shows costs a frame: the scene, the decision (its
+    // number, version and previews) and the joint angles.
+    const d = state.decision;
+    const key = JSON.stringify([state.scene, state.joints || null, d ? [d.id, d.version, d.kind,
+      (d.plan || {}).hash, ((d.proposal || {}).plan || {}).hash, !!((d.plan || {}).preview),
+      !!(((d.proposal || {}).plan || {}).preview)] : null]);
+    if (key === this.stateKey) return;
+    this.stateKey = key;
     const scene = state.scene;
     const decision = state.decision;
     const highlight = scene.current || scene.suggested;
@@ -509,7 +518,8 @@ export class Twin3D {
     if (decision && decision.kind === "plan") current = decision.plan;
     else if (decision && decision.proposal && decision.proposal.plan) current = decision.proposal.plan;
     const older = decision && decision.kind === "plan" ? decision.previous_plans || [] : [];
-    const key = current ? `${decision.id}:${older.length}:${current.preview ? 1 : 0}` : null;
+    // Keyed by the plans' content hashes: "another plan" keeps the decision's number.
+    const key = current ? `${decision.id}:${current.hash || ""}:${older.map((p) => p.hash || p.alternative).join(",")}:${current.preview ? 1 : 0}` : null;
     if (key === this.planKey) return;
     this.planKey = key;
     this._clearPlans();
@@ -517,12 +527,13 @@ export class Twin3D {
     if (!current) { this.playing = false; return; }
     for (const plan of older) this._addPlan(plan, COLORS.oldPlan, state);
     this._addPlan(current, COLORS.plan, state);
-    // Show the whole motion first (the ghost at its goal), then play it once the
-    // page has settled: the buttons come first.
+    // Show the whole motion (the ghost at its goal, the path drawn): one frame. It plays
+    // only when asked (Replay, or the preview slider): the view renders on change, never
+    // in a loop, so the next decision paints at once.
+    this.playing = false;
     this.u = 1;
+    if (this.onScrub) this.onScrub(this.u);
     this.requestRender();
-    clearTimeout(this.replayTimer);
-    this.replayTimer = setTimeout(() => this.replay(), this.software ? 600 : 150);
   }
 
   _addPlan(plan, color, state) {
@@ -592,6 +603,68 @@ export class Twin3D {
       const b = entry.path[Math.min(j, entry.path.length - 1)];
       entry.marker.position.set(a[0] + (b[0] - a[0]) * f, a[1] + (b[1] - a[1]) * f, a[2] + (b[2] - a[2]) * f);
     }
+  }
+
+  // -- immersive view (the paper's VR): WebXR on the same scene ------------------------
+  // The cell is z-up; WebXR is y-up with the floor at y = 0: the scene turns about x
+  // and stands a little in front of the viewer. The controllers answer the decision:
+  // the right trigger approves what is shown, the left trigger says no (cancel the
+  // plan, or another plan for a proposal). In the headset the view renders every frame
+  // (the headset asks for frames); on screen it renders on change again.
+  async xrSupported() {
+    try {
+      return !!(this.ok && navigator.xr && await navigator.xr.isSessionSupported("immersive-vr"));
+    } catch {
+      return false;
+    }
+  }
+
+  async enterXR({ onSelect } = {}) {
+    if (!this.ok || this.xrSession) return this.xrSession;
+    const session = await navigator.xr.requestSession("immersive-vr", { optionalFeatures: ["local-floor"] });
+    this.renderer.xr.enabled = true;
+    this.renderer.xr.setReferenceSpaceType("local-floor");
+    await this.renderer.xr.setSession(session);
+    this.xrSession = session;
+    this.scene.rotation.x = -Math.PI / 2;
+    this.scene.position.set(0, 0, -1.5);
+    this.xrControllers = [0, 1].map((i) => {
+      const controller = this.renderer.xr.getController(i);
+      controller.addEventListener("connected", (e) => { controller.userData.handedness = e.data && e.data.handedness; });
+      controller.addEventListener("select", () => onSelect && onSelect(controller.userData.handedness || (i ? "left" : "right")));
+      this.scene.add(controller);
+      return controller;
+    });
+    this.renderer.setAnimationLoop((time) => this._renderXR(time));
+    session.addEventListener("end", () => this._leftXR());
+    return session;
+  }
+
+  async exitXR() {
+    if (this.xrSession) await this.xrSession.end();
+  }
+
+  _renderXR(time) {
+    if (this.playing && this.plans.length) {
+      const duration = Math.max(...this.plans.map((p) => p.duration));
+      this.u = Math.min((time - this.playStart) / 1000 / duration, 1);
+      if (this.u >= 1) this.playing = false;
+    }
+    for (const plan of this.plans) this._pose(plan, this.u);
+    this.xrFrames = (this.xrFrames || 0) + 1;
+    this.renderer.render(this.scene, this.camera);
+  }
+
+  _leftXR() {
+    this.renderer.setAnimationLoop(null);
+    for (const c of this.xrControllers || []) this.scene.remove(c);
+    this.xrControllers = [];
+    this.xrSession = null;
+    this.renderer.xr.enabled = false;
+    this.scene.rotation.x = 0;
+    this.scene.position.set(0, 0, 0);
+    if (this.onXREnd) this.onXREnd();
+    this._resize();
   }
 
   scrub(u) {
