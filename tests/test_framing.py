@@ -332,7 +332,7 @@ def test_custom_rules(tmp_path: Path) -> None:
     assert dense.counts["gypsum-board-walls (edge)"] > EXPECTED_COUNTS["gypsum-board-walls (edge)"]
     # no rule for gypsum: the panels are unmatched -> an error naming the element
     (tmp_path / "nogyp.yaml").write_text(
-        text.replace("match: [gypsum, drywall, plasterboard, type x]", "match: [unobtainium]")
+        re.sub(r"match: \[gypsum[^\]]*\]", "match: [unobtainium]", text)
     )
     with pytest.raises(InputError) as info:
         frame_ifc(SAMPLE, tmp_path / "nogyp.yaml")

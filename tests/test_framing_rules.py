@@ -16,6 +16,7 @@ import pytest
 pytest.importorskip("ifcopenshell")
 
 from apprentice.bim.framing import frame_ifc
+from apprentice.errors import InputError
 from apprentice.site.model import Site
 from ifc_walls import IN, STUD_W, Opening, author_wall
 
@@ -164,10 +165,12 @@ def test_a_nail_too_short_for_the_member_is_a_warning_naming_it(tmp_path: Path) 
     )
     assert tiny != short
     (tmp_path / "tiny.yaml").write_text(tiny, encoding="utf-8")
-    result = frame_ifc(path, tmp_path / "tiny.yaml")
-    lines = [w for w in result.warnings if w.startswith("stud-plate toe nail: 8d")]
-    assert len(lines) == 20 and all("through stud-" in w and "reaches " in w for w in lines)
-    assert result.counts.get("stud-plate toe nail", 0) == 0
+    # ... and a wall whose every nail is too short is no job: refused, saying why
+    with pytest.raises(InputError) as info:
+        frame_ifc(path, tmp_path / "tiny.yaml")
+    message = str(info.value)
+    assert "0 fasteners" in message and "stud-plate toe nail: 8d" in message
+    assert "through stud-" in message and "20 member pairs" in message
 
 
 def test_the_cli_prints_each_kind_of_warning_once_with_how_many_more(tmp_path: Path) -> None:

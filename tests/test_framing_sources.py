@@ -20,7 +20,6 @@ import pytest
 pytest.importorskip("ifcopenshell")
 
 from apprentice.bim.framing import frame_ifc
-from apprentice.errors import InputError
 from apprentice.site.model import Site
 from ifc_walls import IN, Opening, author_wall
 
@@ -123,18 +122,41 @@ def test_glazing_mullions_and_steel_are_skipped_one_line_per_kind(tmp_path: Path
     assert sources == {"IfcMember", "IfcPlate"}
 
 
-def test_a_zero_length_direction_is_refused_naming_the_element(tmp_path: Path) -> None:
+def test_a_zero_length_direction_reads_as_the_default_axis_naming_the_element(
+    tmp_path: Path,
+) -> None:
     import ifcopenshell
 
+    plain = frame_ifc(author_wall(tmp_path / "plain.ifc", panels=()))
     path = author_wall(tmp_path / "wall.ifc", panels=())
     model = ifcopenshell.open(str(path))
-    member = model.by_type("IfcMember")[3]
+    member = model.by_type("IfcMember")[3]  # a stud: Axis z, RefDirection x (the default)
     member.ObjectPlacement.RelativePlacement.RefDirection.DirectionRatios = (0.0, 0.0, 0.0)
     model.write(str(path))
-    with pytest.raises(InputError) as info:
-        frame_ifc(path)
-    assert "zero-length IfcDirection" in str(info.value)
-    assert info.value.component is not None and member.GlobalId in info.value.component
+    result = frame_ifc(path)
+    assert dict(result.counts) == dict(plain.counts)
+    (note,) = [w for w in result.warnings if "degenerate IfcDirection" in w]
+    assert "of 1 elements as the default axis" in note and member.GlobalId in note
+
+
+def test_an_element_that_cannot_be_read_is_skipped_by_name_and_the_rest_frames(
+    tmp_path: Path,
+) -> None:
+    import ifcopenshell
+
+    plain = frame_ifc(author_wall(tmp_path / "plain.ifc", panels=()))
+    path = author_wall(tmp_path / "wall.ifc", panels=())
+    model = ifcopenshell.open(str(path))
+    broken = [m for m in model.by_type("IfcMember") if m.Name.startswith("stud")][2:4]
+    for member in broken:
+        member.ObjectPlacement = None
+    model.write(str(path))
+    result = frame_ifc(path)
+    (line,) = [w for w in result.warnings if "cannot be read" in w]
+    assert line.startswith("skipped 2 elements that cannot be read: ")
+    assert broken[0].GlobalId in line and "IfcLocalPlacement" in line and "1 more" in line
+    assert result.counts["targets stud"] == plain.counts["targets stud"] - 2
+    assert 0 < result.counts["fasteners"] < plain.counts["fasteners"]
 
 
 # --------------------------------------------------------------------------- public models

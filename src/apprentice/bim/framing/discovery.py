@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from apprentice.bim.framing.geometry import Box, Shape, element_shapes
+from apprentice.bim.framing.geometry import DEGENERATE, Box, Shape, element_shapes
 from apprentice.bim.framing.rules import PanelRule
 from apprentice.bim.ifc_file import entity_label
 from apprentice.bim.ifc_geometry import orthonormal, placement_matrix
@@ -119,24 +119,30 @@ FRAMING_PREDEFINED: dict[str, frozenset[str]] = {
     "IfcMember": frozenset({"STUD", "PLATE", "MEMBER"}),
     "IfcPlate": frozenset({"SHEET"}),
 }
+
+
+def _framing_words() -> dict[str, tuple[str, ...]]:
+    """The role synonyms (``data/rules/framing-words.yaml``): role -> words, all languages."""
+    from importlib import resources
+
+    import yaml
+
+    text = (resources.files("apprentice") / "data" / "rules" / "framing-words.yaml").read_text(
+        encoding="utf-8"
+    )
+    data = yaml.safe_load(text)
+    return {
+        role: tuple(str(w).lower() for words in by_language.values() for w in words)
+        for role, by_language in data.items()
+    }
+
+
+_WORDS = _framing_words()
+STUD_WORDS: tuple[str, ...] = _WORDS["stud"]
+TRACK_WORDS: tuple[str, ...] = _WORDS["track"]
+TIMBER_WORDS: tuple[str, ...] = _WORDS["timber"]
 #: Words (in the name, object type or type name) that make a column or beam framing.
-FRAMING_WORDS: tuple[str, ...] = (
-    "stud",
-    "plate",
-    "sole",
-    "header",
-    "lintel",
-    "king",
-    "jack",
-    "trimmer",
-    "cripple",
-    "sill",
-    "blocking",
-    "nogging",
-    "2x",
-)
-STUD_WORDS: tuple[str, ...] = ("stud", "king", "jack", "trimmer", "cripple")
-TRACK_WORDS: tuple[str, ...] = ("plate", "sole", "header", "lintel", "sill", "blocking", "nogging")
+FRAMING_WORDS: tuple[str, ...] = STUD_WORDS + TRACK_WORDS + TIMBER_WORDS
 #: Material words that are not wood or gypsum framing.
 FOREIGN_MATERIALS: tuple[str, ...] = (
     "glass",
@@ -156,6 +162,14 @@ MIN_SECTION = 0.010
 MAX_SECTION = 0.60
 MAX_LENGTH = 20.0
 MAX_PANEL_THICKNESS = 0.06
+#: The smallest member a robot frames (metres): a 1x2 furring strip is 19 x 38 x 300 mm.
+MIN_MEMBER_LENGTH = 0.15
+#: The smallest panel (metres): thinner than 3 mm or narrower than 0.1 m is no board.
+MIN_PANEL_THICKNESS = 0.003
+MIN_PANEL_SIDE = 0.10
+#: An untyped IfcColumn / IfcBeam is framing by its section alone when it is sawn-lumber
+#: sized: the thin side 19-100 mm, the deep side at most 300 mm.
+LUMBER_SECTION = (0.019, 0.100, 0.300)
 
 
 def _host_chain(entity: Any) -> list[Any]:
@@ -252,6 +266,7 @@ class Discovery:
     obstacles: list[tuple[Any, Shape, str]]  # (entity, shape, why) not built by the job
     solid_walls: int
     ignored: set[int] = field(default_factory=set)  # step ids the caller's skip left out
+    notes: list[str] = field(default_factory=list)  # what was read leniently
 
     def skip_lines(self) -> list[str]:
         out = []
@@ -304,23 +319,157 @@ def _group_frame(host: Any, pieces: list[Piece], scale: float) -> tuple[np.ndarr
 
 
 def _framing_kind(entity: Any, cls: str, predefined: str | None, words: str) -> str | None:
-    """``member`` / ``panel`` for framing, None when the class and types say it is not."""
+    """``member`` / ``panel`` for framing, ``lumber?`` for an untyped column or beam
+    that is framing if its section is sawn-lumber sized, None when the class and
+    types say it is not."""
     if cls in ("IfcPlate", "IfcBuildingElementPart"):
         if predefined == "INSULATION":
             return None
         return "panel"
     if cls == "IfcMember":
         return "member"
-    return "member" if any(w in words for w in FRAMING_WORDS) else None
+    if any(w in words for w in FRAMING_WORDS):
+        return "member"
+    if predefined in (None, "NOTDEFINED", "USERDEFINED"):
+        return "lumber?"
+    return None
+
+
+def _lumber_sized(shape: Shape) -> bool:
+    thin, deep, _long = (float(v) for v in np.sort(shape.extents))
+    low, high, deepest = LUMBER_SECTION
+    return low - 1e-4 <= thin <= high + 1e-4 and deep <= deepest + 1e-4
 
 
 def _member_kind(predefined: str | None, words: str, shape: Shape) -> str:
-    """``stud`` (upright) or ``track`` (plates, headers, sills, blocking)."""
+    """``stud`` (upright) or ``track`` (plates, headers, sills, blocking): by geometry
+    first (an upright member is a stud, a level one a plate, whatever its name says),
+    by the predefined type and the role words (any language) where it is sloped."""
+    up = abs(float(shape.long_axis[2]))
+    if up > 0.9:
+        return "stud"
+    if up < 0.1:
+        return "track"
     if predefined == "STUD" or any(w in words for w in STUD_WORDS):
         return "stud"
     if predefined == "PLATE" or any(w in words for w in TRACK_WORDS):
         return "track"
-    return "stud" if abs(float(shape.long_axis[2])) > 0.7 else "track"
+    return "stud" if up > 0.7 else "track"
+
+
+class _Skip(Exception):
+    """An element that is not (usable) framing: the kind of skip, its shapes (obstacles)."""
+
+    def __init__(self, kind: str, shapes: list[Shape] | None = None, detail: str = "") -> None:
+        super().__init__(kind)
+        self.kind, self.shapes, self.detail = kind, shapes or [], detail
+
+
+def _pieces(
+    entity: Any,
+    cls: str,
+    kind: str,
+    predefined: str | None,
+    material: str,
+    words: str,
+    scale: float,
+    placements: dict[int, np.ndarray],
+) -> list[Piece]:
+    """The pieces of one framing element (one per mapped item); InputError where its
+    placement or geometry cannot be read, :class:`_Skip` where it is no usable framing."""
+    import ifcopenshell.util.element
+
+    if entity.ObjectPlacement is None:
+        raise InputError(
+            "missing: a framing element with geometry needs an IfcLocalPlacement",
+            component=entity_label(entity),
+            field="ObjectPlacement",
+        )
+    shapes = element_shapes(entity, scale, placements)
+    if not shapes:
+        raise InputError(
+            "cannot evaluate the body geometry",
+            component=entity_label(entity),
+            field="Representation",
+        )
+    if kind == "lumber?":
+        if not all(_lumber_sized(shape) for shape in shapes):
+            raise _Skip(f"{cls} without a framing type (stud, plate, header, ...)")
+        kind = "member"
+    element_type = ifcopenshell.util.element.get_type(entity)
+    type_name = ""
+    if element_type is not None:
+        for candidate in (getattr(element_type, "ElementType", None), element_type.Tag):
+            if candidate and len(str(candidate).strip()) <= 12:
+                type_name = str(candidate).strip()
+                break
+    pieces: list[Piece] = []
+    skips: list[_Skip] = []
+    for shape in shapes:
+        ext = np.sort(shape.extents)
+        if kind == "panel":
+            if ext[0] > MAX_PANEL_THICKNESS:
+                what = f"{cls} thicker than {MAX_PANEL_THICKNESS * 1000:.0f} mm"
+                skips.append(_Skip(what, [shape]))
+                continue
+            if ext[0] < MIN_PANEL_THICKNESS or ext[1] < MIN_PANEL_SIDE:
+                skips.append(
+                    _Skip(
+                        f"panels below the physical minimum ({MIN_PANEL_THICKNESS * 1000:g} mm "
+                        f"thick, {MIN_PANEL_SIDE * 1000:g} mm wide)",
+                        [shape],
+                        _mm(ext),
+                    )
+                )
+                continue
+        else:
+            if ext[2] > MAX_LENGTH:
+                skips.append(
+                    _Skip(
+                        f"framing members over {MAX_LENGTH:.0f} m long (is the file's length "
+                        "unit right?)",
+                        [shape],
+                        f"{ext[2]:.1f} m",
+                    )
+                )
+                continue
+            if ext[0] < MIN_SECTION or ext[2] < MIN_MEMBER_LENGTH:
+                skips.append(
+                    _Skip(
+                        f"members below the physical minimum ({MIN_SECTION * 1000:.0f} mm "
+                        f"thick, {MIN_MEMBER_LENGTH * 1000:.0f} mm long)",
+                        [shape],
+                        _mm(ext),
+                    )
+                )
+                continue
+            if ext[1] > MAX_SECTION:
+                what = f"{cls} with a section over {MAX_SECTION * 1000:.0f} mm (not light framing)"
+                skips.append(_Skip(what, [shape]))
+                continue
+        piece_kind = kind if kind == "panel" else _member_kind(predefined, words, shape)
+        pieces.append(
+            Piece(
+                entity=entity,
+                item=shape.index,
+                multi=len(shapes) > 1,
+                kind=piece_kind,
+                box=Box(np.zeros(3), np.zeros(3)),
+                ifc_class=entity.is_a(),
+                predefined=predefined,
+                type_name=str(type_name),
+                material=material,
+                words=words,
+                shape=shape,
+            )
+        )
+    if not pieces and skips:
+        raise skips[0]
+    return pieces
+
+
+def _mm(ext: np.ndarray) -> str:
+    return " x ".join(f"{float(v) * 1000:.3g}" for v in ext) + " mm"
 
 
 def collect(model: Any, scale: float, source: str, skip: Any = None) -> Discovery:
@@ -329,16 +478,17 @@ def collect(model: Any, scale: float, source: str, skip: Any = None) -> Discover
     ``skip(entity) -> str | None`` may name a reason to leave an element out (the
     caller's: e.g. a robot-ready file's staging stock).
     """
-    import ifcopenshell.util.element
 
     skipped: dict[str, list[str]] = {}
     placements: dict[int, np.ndarray] = {}
+    DEGENERATE.clear()
     ignored: set[int] = set()
     obstacles: list[tuple[Any, Shape, str]] = []
     by_host: dict[tuple[str, int], tuple[Any, list[Piece]]] = {}
 
-    def drop(kind: str, entity: Any, shapes: list[Shape] | None = None) -> None:
-        skipped.setdefault(kind, []).append(entity_label(entity))
+    def drop(kind: str, entity: Any, shapes: list[Shape] | None = None, detail: str = "") -> None:
+        label = entity_label(entity)
+        skipped.setdefault(kind, []).append(f"{label} ({detail})" if detail else label)
         for shape in shapes or ():
             obstacles.append((entity, shape, kind))
 
@@ -383,71 +533,14 @@ def collect(model: Any, scale: float, source: str, skip: Any = None) -> Discover
             what = f" {predefined}" if predefined else ""
             drop(f"{cls}{what} without a framing type (stud, plate, header, ...)", entity)
             continue
-        if entity.ObjectPlacement is None:
-            raise InputError(
-                "missing: a framing element with geometry needs an IfcLocalPlacement",
-                file=source,
-                component=entity_label(entity),
-                field="ObjectPlacement",
-            )
         try:
-            shapes = element_shapes(entity, scale, placements)
-        except InputError as error:
-            raise error.with_file(source) from None
-        if not shapes:
-            raise InputError(
-                "cannot evaluate the body geometry",
-                file=source,
-                component=entity_label(entity),
-                field="Representation",
-            )
-        element_type = ifcopenshell.util.element.get_type(entity)
-        type_name = ""
-        if element_type is not None:
-            for candidate in (getattr(element_type, "ElementType", None), element_type.Tag):
-                if candidate and len(str(candidate).strip()) <= 12:
-                    type_name = str(candidate).strip()
-                    break
-        pieces: list[Piece] = []
-        for shape in shapes:
-            ext = np.sort(shape.extents)
-            if kind == "panel":
-                if ext[0] > MAX_PANEL_THICKNESS:
-                    drop(f"{cls} thicker than {MAX_PANEL_THICKNESS * 1000:.0f} mm", entity, [shape])
-                    continue
-            else:
-                if ext[2] > MAX_LENGTH:
-                    raise InputError(
-                        f"a framing member {ext[2]:.1f} m long (over {MAX_LENGTH:.0f} m: "
-                        "is the file's length unit right?)",
-                        file=source,
-                        component=entity_label(entity),
-                        field="Representation",
-                    )
-                if ext[0] < MIN_SECTION or ext[1] > MAX_SECTION:
-                    drop(
-                        f"{cls} with a section outside {MIN_SECTION * 1000:.0f}-"
-                        f"{MAX_SECTION * 1000:.0f} mm (not light framing)",
-                        entity,
-                        [shape],
-                    )
-                    continue
-            piece_kind = kind if kind == "panel" else _member_kind(predefined, words, shape)
-            pieces.append(
-                Piece(
-                    entity=entity,
-                    item=shape.index,
-                    multi=len(shapes) > 1,
-                    kind=piece_kind,
-                    box=Box(np.zeros(3), np.zeros(3)),
-                    ifc_class=entity.is_a(),
-                    predefined=predefined,
-                    type_name=str(type_name),
-                    material=material,
-                    words=words,
-                    shape=shape,
-                )
-            )
+            pieces = _pieces(entity, cls, kind, predefined, material, words, scale, placements)
+        except _Skip as why:
+            drop(why.kind, entity, why.shapes, why.detail)
+            continue
+        except InputError as error:  # one unreadable element does not stop the rest
+            drop("elements that cannot be read", entity, None, error.detail)
+            continue
         if not pieces:
             continue
         if host is not None:
@@ -488,7 +581,8 @@ def collect(model: Any, scale: float, source: str, skip: Any = None) -> Discover
         try:
             shapes = element_shapes(opening, scale, placements)
         except InputError as error:
-            raise error.with_file(source) from None
+            drop("openings that cannot be read", opening, None, error.detail)
+            continue
         for group in groups:
             bbox = group.bbox()
             own = group.wall is not None and any(
@@ -515,7 +609,16 @@ def collect(model: Any, scale: float, source: str, skip: Any = None) -> Discover
         if any(rel.RelatedObjects for rel in getattr(wall, "IsDecomposedBy", None) or ()):
             continue
         solid += 1
-    return Discovery(groups, skipped, obstacles, solid, ignored)
+    notes = []
+    if DEGENERATE:
+        labels = [entity_label(model.by_id(i)) for i in sorted(DEGENERATE)]
+        more = f" and {len(labels) - 1} more" if len(labels) > 1 else ""
+        notes.append(
+            f"read the degenerate IfcDirection (empty, zero-length or parallel) of "
+            f"{len(labels)} elements as the default axis, as IfcOpenShell's geometry does: "
+            f"{labels[0]}{more}"
+        )
+    return Discovery(groups, skipped, obstacles, solid, ignored, notes)
 
 
 def _clusters(pieces: list[Piece], tol: float = 0.005) -> list[list[Piece]]:

@@ -72,42 +72,73 @@ def _finite(matrix: np.ndarray, entity: Any, where: str) -> np.ndarray:
     return matrix
 
 
+def _ratios(direction: Any, n: int) -> np.ndarray | None:
+    """An IfcDirection's ratios as ``n`` floats, or None where it is degenerate (empty,
+    zero-length, NaN): IfcOpenShell's geometry reads those as the default axis."""
+    if direction is None:
+        return None
+    try:
+        values = [float(v) for v in (direction.DirectionRatios or ())][:n]
+    except (TypeError, ValueError):
+        return None
+    if not values:
+        return None
+    out = np.zeros(n)
+    out[: len(values)] = values
+    norm = float(np.linalg.norm(out))
+    if not (norm > 1e-12 and math.isfinite(norm)):
+        return None
+    return out
+
+
+#: Degenerate directions read as the default axes, noted per element (step id -> field).
+DEGENERATE: dict[int, str] = {}
+
+
 def axis2_matrix(placement: Any, entity: Any, where: str) -> np.ndarray:
     """The 4 x 4 matrix of an IfcAxis2Placement3D / 2D (z from Axis, x from RefDirection
-    made orthogonal to it), refusing a zero-length direction."""
+    made orthogonal to it). A degenerate direction (``IFCDIRECTION(())``, zero length, or
+    a RefDirection parallel to Axis) is read as the default axis, as IfcOpenShell's
+    geometry reads it; the element is noted in :data:`DEGENERATE`."""
     m = np.eye(4)
     loc = placement.Location.Coordinates
     m[: len(loc), 3] = loc
+    default_x = np.array([1.0, 0.0, 0.0])
     if placement.is_a("IfcAxis2Placement2D"):
-        ref = placement.RefDirection
-        x = np.array([*ref.DirectionRatios[:2], 0.0]) if ref is not None else np.array([1.0, 0, 0])
+        ref = _ratios(placement.RefDirection, 2)
+        if ref is None and placement.RefDirection is not None:
+            DEGENERATE[entity.id()] = where
+        x = np.array([ref[0], ref[1], 0.0]) if ref is not None else default_x
         z = np.array([0.0, 0.0, 1.0])
     else:
-        axis, ref = placement.Axis, placement.RefDirection
-        z = np.array(axis.DirectionRatios, float) if axis is not None else np.array([0.0, 0, 1])
+        axis = _ratios(placement.Axis, 3)
+        ref = _ratios(placement.RefDirection, 3)
+        if (axis is None and placement.Axis is not None) or (
+            ref is None and placement.RefDirection is not None
+        ):
+            DEGENERATE[entity.id()] = where
+        z = axis if axis is not None else np.array([0.0, 0.0, 1.0])
         if ref is not None:
-            x = np.array(ref.DirectionRatios, float)
+            x = ref
         elif abs(z[0]) < 0.9 * np.linalg.norm(z):  # the IFC default: world x
-            x = np.array([1.0, 0.0, 0.0])
+            x = default_x
         else:
             x = np.array([0.0, 0.0, -1.0])
     zx, zy, zz = (float(v) for v in z)
     xx, xy, xz = (float(v) for v in x)
-    nz, nx = math.sqrt(zx * zx + zy * zy + zz * zz), math.sqrt(xx * xx + xy * xy + xz * xz)
-    if not (nz > 1e-12 and nx > 1e-12 and math.isfinite(nz) and math.isfinite(nx)):
-        raise InputError(
-            "zero-length IfcDirection in " + ("Axis" if nz <= 1e-12 else "RefDirection"),
-            component=entity_label(entity),
-            field=where,
-        )
+    nz = math.sqrt(zx * zx + zy * zy + zz * zz)
+    if not (nz > 1e-12 and math.isfinite(nz)):  # pragma: no cover - _ratios guards it
+        raise InputError("zero-length IfcDirection in Axis", component=entity_label(entity))
     zx, zy, zz = zx / nz, zy / nz, zz / nz
     d = xx * zx + xy * zy + xz * zz
     xx, xy, xz = xx - d * zx, xy - d * zy, xz - d * zz
     nx = math.sqrt(xx * xx + xy * xy + xz * xz)
-    if nx < 1e-12:
-        raise InputError(
-            "RefDirection parallel to Axis", component=entity_label(entity), field=where
-        )
+    if nx < 1e-12:  # RefDirection parallel to Axis: the default x for this Axis
+        DEGENERATE[entity.id()] = where
+        x = default_x if abs(zx) < 0.9 else np.array([0.0, 0.0, -1.0])
+        d = float(x[0]) * zx + float(x[1]) * zy + float(x[2]) * zz
+        xx, xy, xz = float(x[0]) - d * zx, float(x[1]) - d * zy, float(x[2]) - d * zz
+        nx = math.sqrt(xx * xx + xy * xy + xz * xz)
     xx, xy, xz = xx / nx, xy / nx, xz / nx
     yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx
     m[:3, :3] = ((xx, yx, zx), (xy, yy, zy), (xz, yz, zz))
@@ -181,14 +212,12 @@ def item_corners(item: Any, entity: Any = None) -> tuple[np.ndarray, np.ndarray]
         if base is None:
             return None
         corners, frame = base
-        d = np.array(item.ExtrudedDirection.DirectionRatios, dtype=float)
+        ratios = _ratios(item.ExtrudedDirection, 3)
+        if ratios is None:  # degenerate: the default, along the position's z
+            DEGENERATE[entity.id()] = "Representation"
+            ratios = np.array([0.0, 0.0, 1.0])
+        d = ratios
         norm = float(np.linalg.norm(d))
-        if norm < 1e-12 or not math.isfinite(norm):
-            raise InputError(
-                "zero-length IfcDirection in ExtrudedDirection",
-                component=entity_label(entity),
-                field="Representation",
-            )
         d = d / norm * float(item.Depth)
         top = corners.copy()
         top[:, :3] += d

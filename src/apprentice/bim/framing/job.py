@@ -62,11 +62,20 @@ from apprentice.bim.framing.geometry import (
 from apprentice.bim.framing.layout import Builder
 from apprentice.bim.framing.rules import FramingRules, load_rules
 from apprentice.bim.ifc_export import WallOpening
+from apprentice.bim.ifc_geometry import length_unit_name
 from apprentice.bim.ifc_import import entity_label, open_ifc, unit_scale
 from apprentice.errors import InputError
 from apprentice.primitives import Registry, default_registry
 from apprentice.scene.pose import Pose, wrap_angle
-from apprentice.site.model import Component, Device, Obstacle, Site, Units, arm_spec
+from apprentice.site.model import (
+    LENGTH_UNITS,
+    Component,
+    Device,
+    Obstacle,
+    Site,
+    Units,
+    arm_spec,
+)
 
 
 @dataclass
@@ -122,12 +131,27 @@ def frame_ifc(
     scale = unit_scale(model)
     discovery = collect(model, scale, source, skip=_staging_stock_of(model))
     groups = discovery.groups
+    unit = unit_text(scale)
     if not groups:
-        raise InputError(_nothing_to_frame(discovery), file=source)
+        raise InputError(_nothing_to_frame(discovery, unit), file=source)
     if wall is not None:
         groups = _pick_wall(groups, wall, source)
     builder = Builder(rules, source)
-    builder.warnings += notes + discovery.skip_lines()
+    builder.warnings += notes + discovery.notes + discovery.skip_lines()
+    studless = [_wall_label(i, g) for i, g in enumerate(groups) if not _has_studs(g)]
+    groups = [g for g in groups if _has_studs(g)]
+    if not groups:
+        raise InputError(
+            f"no studs to frame: {len(studless)} walls have plates or panels but no upright "
+            f"member ({unit}); " + "; ".join(discovery.skip_lines() or ["nothing was skipped"]),
+            file=source,
+        )
+    if studless:
+        more = f" and {len(studless) - 1} more" if len(studless) > 1 else ""
+        builder.warnings.append(
+            f"skipped {len(studless)} walls without studs (plates or panels only): "
+            f"{studless[0]}{more}"
+        )
     ordered_all: list[tuple[Group, Piece]] = []
     order = 0
     role_counts: dict[str, int] = {}
@@ -176,6 +200,18 @@ def frame_ifc(
     materials = _materials(builder, first, [p for _g, p in ordered_all], span)
     components += materials
     fastener_list = fastener_components(builder)
+    if not fastener_list:
+        short = builder.short_warnings()
+        why = (
+            f"{len(short)} member pairs whose nails are too short, e.g. {short[0]}"
+            if short
+            else "members that do not touch, or sizes the rules cannot nail"
+        )
+        raise InputError(
+            f"the job would have 0 fasteners: no joint of {len(ordered_all)} pieces gets one "
+            f"from the rules ({rules.name}; {unit}): {why}",
+            file=source,
+        )
     components += fastener_list
     cell = _cell(rules, first, span)
     problems = _check_cell(rules, first, cell, components)
@@ -683,14 +719,28 @@ def _staging_stock_of(model: Any) -> Any:
     return skip
 
 
-def _nothing_to_frame(discovery: Discovery) -> str:
+def _has_studs(group: Group) -> bool:
+    return any(p.kind == "stud" for p in group.pieces)
+
+
+def unit_text(scale: float) -> str:
+    """How the file's lengths were read, for refusals about sizes."""
+    name = length_unit_name(scale)
+    named = f"{name}" if math.isclose(LENGTH_UNITS[name], scale, rel_tol=1e-9) else "?"
+    return f"lengths read in the file's unit, {named} = {scale:g} m"
+
+
+def _nothing_to_frame(discovery: Discovery, unit: str) -> str:
     """The one-line refusal: what the file lacks, and what it has instead."""
     found = []
     if discovery.solid_walls:
         found.append(f"{discovery.solid_walls} IfcWall without framing inside (solid layers)")
     for kind, labels in discovery.skipped.items():
-        found.append(f"{len(labels)} {kind}")
+        example = f", e.g. {labels[0]}" if "physical minimum" in kind else ""
+        found.append(f"{len(labels)} {kind}{example}")
     has = "; found " + ", ".join(found) if found else ""
+    if any("physical minimum" in kind for kind in discovery.skipped):
+        return f"no wall framing to frame: members too small ({unit}: is the unit right?){has}"
     return (
         "no wall framing to frame: no wood studs, plates or sheathing panels (IfcMember STUD / "
         "PLATE, IfcColumn / IfcBeam with framing types, IfcPlate) with geometry" + has

@@ -18,7 +18,8 @@ panels:
       regular or Type X, applied to walls, framing at most 24 in o.c.): screws
       (Type W or S, penetrating wood framing at least 5/8 in) at most 16 in o.c.
       along every framing member behind the board
-    match: [gypsum, drywall, plasterboard, type x]
+    match: [gypsum, drywall, plasterboard, type x, gipskarton, gipsplatte, gipsfaser,
+            plâtre, platre, placo, ba13]
     method: screwing
     prefix: screw
     fastener: Type W drywall screw 1-1/4 in
@@ -33,7 +34,8 @@ panels:
       IRC 2018 Table R602.3(1), wood structural panels (wall sheathing) to
       framing: 8d common nails (2-1/2 in x 0.131 in) at 6 in o.c. on panel edges
       and 12 in o.c. at intermediate supports (field)
-    match: [osb, plywood, oriented strand, wood structural, sheathing, wsp]
+    match: [osb, plywood, oriented strand, wood structural, sheathing, wsp, sperrholz,
+            holzwerkstoff, beplankung, contreplaqué, contreplaque, panneau de bois]
     method: nailing
     prefix: nail
     fastener: 8d common nail 2-1/2 in x 0.131 in
