@@ -119,3 +119,103 @@ def test_members_that_do_not_touch_give_no_job(tmp_path: Path) -> None:
     model.write(str(path))
     run = _cli("bim", "frame", str(path), "--out", str(tmp_path / "job.yaml"))
     assert run.returncode == 2 and "0 fasteners" in run.stderr, run.stderr
+
+
+def test_modelled_fasteners_are_kept_and_generated_only_where_absent(tmp_path: Path) -> None:
+    import ifcopenshell
+
+    path = authoring.nailed_wall(tmp_path / "nailed.ifc")
+    nails = ifcopenshell.open(str(path)).by_type("IfcMechanicalFastener")
+    plain = frame_ifc(author_wall(tmp_path / "plain.ifc", panels=()))
+    result = frame_ifc(path)
+    counts = result.counts
+    assert counts["fasteners modelled (kept)"] == 4
+    # the 4 end nails of those two stud / top plate joints are the designer's, not ours
+    assert counts["fasteners generated"] == plain.counts["fasteners"] - 4
+    assert counts["fasteners"] == plain.counts["fasteners"]
+    kept = [c for c in result.site.components if c.attributes.get("rule") == "modelled"]
+    assert {c.attributes["ifc_source"].split()[1].strip("()") for c in kept} == {
+        n.GlobalId for n in nails
+    }
+    assert all(c.attributes["into"].startswith("stud-") for c in kept)
+    assert all(c.attributes["through"] == "top-plate-1" for c in kept)
+    assert {round(c.pose.position[2], 4) for c in kept} == {round(96 * 0.0254 + 1.5 * 0.0254, 4)}
+    assert any("kept 4 modelled fasteners on 2 member pairs" in w for w in result.warnings)
+
+
+# --------------------------------------------------------------------------- merge-friendly export
+def test_the_export_keeps_the_source_wall_and_storey_and_adds_a_robot_frame(
+    tmp_path: Path,
+) -> None:
+    import ifcopenshell
+    import ifcopenshell.util.element
+    import ifcopenshell.validate
+
+    from apprentice.bim.ifc_export import write_ifc_site
+    from apprentice.bim.ifc_import import load_ifc_site
+    from apprentice.bim.ifc_merge import ROBOT_FRAME
+    from apprentice.site.file import site_to_mapping
+
+    source = authoring.nailed_wall(tmp_path / "nailed.ifc")
+    original = ifcopenshell.open(str(source))
+    # the designer's wall is an IfcWall aggregating the assembly of members and nails
+    src_storey = original.by_type("IfcBuildingStorey")[0]
+    result = frame_ifc(source)
+    out = write_ifc_site(result.site, tmp_path / "job.ifc")
+    logger = ifcopenshell.validate.json_logger()
+    ifcopenshell.validate.validate(str(out), logger, express_rules=True)
+    assert [s for s in logger.statements if s.get("level") == "error"] == []
+    model = ifcopenshell.open(str(out))
+    (src_wall,) = original.by_type("IfcElementAssembly")
+    wall = model.by_guid(src_wall.GlobalId)
+    assert wall.is_a() == src_wall.is_a() and wall.Name == src_wall.Name
+    storey = ifcopenshell.util.element.get_container(wall)
+    assert (storey.GlobalId, storey.Name) == (src_storey.GlobalId, src_storey.Name)
+    (frame,) = [e for e in model.by_type("IfcElementAssembly") if e.ObjectType == ROBOT_FRAME]
+    assert frame.Decomposes[0].RelatingObject == wall and frame.GlobalId != wall.GlobalId
+    fasteners = model.by_type("IfcMechanicalFastener")
+    assert len(fasteners) == result.counts["fasteners"]
+    for nail in fasteners:  # each belongs to the frame it joins, typed with its size
+        assert nail.Decomposes[0].RelatingObject == frame
+        kind = ifcopenshell.util.element.get_type(nail)
+        assert kind.is_a("IfcMechanicalFastenerType")
+        assert kind.NominalLength == pytest.approx(nail.NominalLength)
+        assert kind.NominalDiameter == pytest.approx(nail.NominalDiameter)
+    for nail in original.by_type("IfcMechanicalFastener"):  # the modelled nails keep ids
+        assert model.by_guid(nail.GlobalId).is_a("IfcMechanicalFastener")
+    studs = [m for m in model.by_type("IfcMember") if m.Name.startswith("stud-")]
+    qto = ifcopenshell.util.element.get_pset(studs[0], "Qto_MemberBaseQuantities")
+    assert qto["Length"] == pytest.approx(96 * 0.0254 - 1.5 * 0.0254, abs=1e-6)
+    assert qto["NetVolume"] == pytest.approx(qto["Length"] * 1.5 * 3.5 * 0.0254**2, rel=1e-6)
+    # round trip: the same site, and framing the export gives the same job
+    assert site_to_mapping(load_ifc_site(out)) == site_to_mapping(result.site)
+    again = frame_ifc(out)
+    assert again.counts["targets"] == result.counts["targets"]
+    assert {t.attributes["wall"] for t in again.site.targets} == {
+        t.attributes["wall"] for t in result.site.targets
+    }
+
+
+def test_an_ifcwall_stays_an_ifcwall_in_the_export(tmp_path: Path) -> None:
+    import ifcopenshell
+
+    from apprentice.bim.ifc_export import write_ifc_site
+
+    source = author_wall(tmp_path / "w.ifc", container="wall", walls=2, panels=("back",))
+    result = frame_ifc(source)
+    out = write_ifc_site(result.site, tmp_path / "job.ifc")
+    model = ifcopenshell.open(str(out))
+    ids = {w.GlobalId for w in ifcopenshell.open(str(source)).by_type("IfcWall")}
+    assert {w.GlobalId for w in model.by_type("IfcWall")} == ids
+    assert len(model.by_type("IfcBuildingStorey")) == 1
+
+
+def test_face_nails_through_two_studs_report_how_far_they_come_out(plain: Any) -> None:
+    # 16d (3-1/2 in) king-to-jack face nails through two 1-1/2 in studs: 1/2 in out
+    (line,) = [w for w in plain.warnings if "past the far face" in w]
+    assert line.startswith("stud to stud face nail: ") and "up to 12.7 mm" in line
+    n = plain.counts["fasteners protruding"]
+    assert n == plain.counts["stud to stud face nail"] and f": {n} fasteners" in line
+    nails = [c for c in plain.site.components if c.attributes.get("protrudes")]
+    assert len(nails) == n
+    assert all(float(c.attributes["protrudes"]) == pytest.approx(0.0127) for c in nails)

@@ -76,7 +76,8 @@ def test_cap_plate_face_nails_at_16_in_and_splices_in_the_lap(double: Any) -> No
         near = min(abs(n.pose.x - 48 * IN), abs(n.pose.x - 96 * IN))
         assert near <= 24 * IN + 1e-9
     # joints 48 in apart: no offset warning (R602.3.2 wants 24 in)
-    assert not any("splice" in w for w in double.warnings)
+    # (16d through two 1-1/2 in plates come out 1/2 in: reported as such, nothing else)
+    assert not any("splice" in w and "past the far face" not in w for w in double.warnings)
 
 
 def test_splice_joints_too_close_are_reported(tmp_path: Path) -> None:

@@ -20,6 +20,7 @@ import pytest
 pytest.importorskip("ifcopenshell")
 
 from apprentice.bim.framing import frame_ifc
+from apprentice.bim.ifc_merge import ROBOT_FRAME
 from apprentice.site.model import Site
 from ifc_walls import IN, Opening, author_wall
 
@@ -269,11 +270,16 @@ def test_export_keeps_walls_openings_materials_guids_and_fastener_sizes(tmp_path
     assert [s for s in logger.statements if s.get("level") == "error"] == []
     model = ifcopenshell.open(str(out))
     original = ifcopenshell.open(str(source))
-    # the wall: an assembly with the source wall's GlobalId, aggregating every target
-    (wall,) = model.by_type("IfcElementAssembly")
+    # the source wall (an assembly here) keeps its GlobalId; it aggregates a new
+    # robot-ready frame assembly, which aggregates every target and fastener
+    (frame,) = [a for a in model.by_type("IfcElementAssembly") if a.ObjectType == ROBOT_FRAME]
+    wall = frame.Decomposes[0].RelatingObject
     assert wall.GlobalId == original.by_type("IfcElementAssembly")[0].GlobalId
-    parts = ifcopenshell.util.element.get_decomposition(wall)
-    assert len([p for p in parts if not p.is_a("IfcOpeningElement")]) == len(result.site.targets)
+    assert frame.GlobalId != wall.GlobalId
+    parts = [p for p in ifcopenshell.util.element.get_decomposition(wall) if p != frame]
+    assert len([p for p in parts if not p.is_a("IfcOpeningElement")]) == len(
+        result.site.targets
+    ) + len(_fasteners(result.site))
     # source GlobalIds kept on the pieces
     source_ids = {e.GlobalId for e in original.by_type("IfcMember") + original.by_type("IfcPlate")}
     kept = {e.GlobalId for e in model.by_type("IfcMember") + model.by_type("IfcPlate")}

@@ -45,6 +45,13 @@ from pathlib import Path
 from typing import Any, Literal
 
 from apprentice.bim.ifc_import import PSET_OBSTACLE, PSET_SITE, PSET_TABLE9, site_properties
+from apprentice.bim.ifc_merge import (
+    fastener_type,
+    parse_label,
+    quantities,
+    type_relations,
+    write_walls,
+)
 from apprentice.errors import InputError
 from apprentice.primitives import Registry, default_registry
 from apprentice.scene.pose import Pose
@@ -143,10 +150,10 @@ class _Writer:
         return str(self._compress(uuid.uuid5(_NAMESPACE, text).hex))
 
     def source_guid(self, c: Component) -> str | None:
-        """The GlobalId of the element a framed piece came from (kept across a round trip),
-        when it is one piece of that element and not yet used."""
+        """The GlobalId of the element a framed piece (or a modelled fastener) came from,
+        kept across a round trip, when it is one piece of that element and not yet used."""
         match = _SOURCE_GUID.fullmatch(c.attributes.get("ifc_source", "").strip())
-        if match is None or c.layer != "target":
+        if match is None or (c.layer != "target" and c.family != "connection"):
             return None
         guid = match.group(1)
         if guid in self._used_guids:
@@ -292,10 +299,15 @@ class _Writer:
             None,
         )
         self.storey_placement = self.placement(building_placement)
+        self.building = building
+        label = next(
+            (c.attributes["storey"] for c in self.site.targets if c.attributes.get("storey")), None
+        )
+        name, guid = parse_label(label) if label else ("Robot cell", None)
         self.storey = f.createIfcBuildingStorey(
-            self.guid("storey"),
+            guid or self.guid("storey"),
             None,
-            "Robot cell",
+            name,
             None,
             None,
             self.storey_placement,
@@ -311,12 +323,39 @@ class _Writer:
         f.createIfcRelAggregates(
             self.guid("agg-building"), None, None, None, building, [self.storey]
         )
+        self._storeys: dict[str | None, Any] = {label: self.storey, None: self.storey}
         self.pset(
             self.project_entity,
             PSET_SITE,
             "project",
             [self.prop(k, v, "IfcText") for k, v in site_properties(self.site).items()],
         )
+
+    def storey_of(self, label: str | None) -> Any:
+        """The storey a source wall stood in (``Name (GlobalId)``), made on first use."""
+        if label in self._storeys:
+            return self._storeys[label]
+        assert label is not None
+        name, guid = parse_label(label)
+        if guid is not None and guid in {s.GlobalId for s in self._storeys.values()}:
+            guid = None
+        storey = self.f.createIfcBuildingStorey(
+            guid or self.guid("storey", label),
+            None,
+            name,
+            None,
+            None,
+            self.storey_placement,
+            None,
+            None,
+            "ELEMENT",
+            0.0,
+        )
+        self.f.createIfcRelAggregates(
+            self.guid("agg-storey", label), None, None, None, self.building, [storey]
+        )
+        self._storeys[label] = storey
+        return storey
 
     # -- components -------------------------------------------------------------
     def table9(self, component: Component) -> list[Any]:
@@ -395,6 +434,9 @@ class _Writer:
         elements: dict[str, Any] = {}
         contained: list[Any] = []
         walls: dict[str, list[Any]] = {}
+        wall_meta: dict[str, dict[str, str]] = {}
+        wall_fasteners: dict[str, list[Any]] = {}
+        typed: dict[Any, list[Any]] = {}
         materials: dict[str, list[Any]] = {}
         fasteners: dict[tuple[str, str | None], list[Any]] = {}
         surface: dict[str, list[Any]] = {}
@@ -407,10 +449,16 @@ class _Writer:
                     extra["PredefinedType"] = predefined
                 if c.type is not None:
                     extra["ObjectType"] = c.type[:255]
-                entity = self.element(cls, c, _box_size(c, site, DEFAULT_BOX), **extra)
+                size = _box_size(c, site, DEFAULT_BOX)
+                entity = self.element(cls, c, size, **extra)
                 wall = c.attributes.get("wall") if c.layer == "target" else None
                 if wall:
                     walls.setdefault(wall, []).append(entity)
+                    meta = wall_meta.setdefault(wall, {})
+                    for key in ("wall_class", "storey"):
+                        if c.attributes.get(key) and key not in meta:
+                            meta[key] = c.attributes[key]
+                    quantities(self, entity, cls, size, c.name)
                 else:
                     contained.append(entity)
                 material = c.attributes.get("material")
@@ -433,7 +481,15 @@ class _Writer:
                 entity = self.element(
                     "IfcMechanicalFastener", c, _box_size(c, site, FASTENER_BOX), **extra
                 )
-                contained.append(entity)
+                spec = c.attributes.get("fastener") or method
+                kind = fastener_type(self, predefined, spec, length, diameter)
+                typed.setdefault(kind, []).append(entity)
+                holder = site.by_name.get(c.parent) if c.parent else None
+                wall = holder.attributes.get("wall") if holder is not None else None
+                if wall and holder is not None and holder.layer == "target":
+                    wall_fasteners.setdefault(wall, []).append(entity)
+                else:
+                    contained.append(entity)
                 common = [
                     self.prop(key, value, "IfcPositiveLengthMeasure")
                     for key, value in (("NominalDiameter", diameter), ("NominalLength", length))
@@ -475,16 +531,22 @@ class _Writer:
             elements[c.name] = entity
             self.pset(entity, PSET_TABLE9, c.name, self.table9(c))
 
-        hosts = self.walls(walls)
-        contained += list(hosts.values())
+        hosts, by_storey = write_walls(self, walls, wall_meta, wall_fasteners)
+        self.wall_openings(hosts)
+        type_relations(self, typed)
         contained += [self.obstacle(o) for o in site.obstacles]
         for name, group in materials.items():
             f.createIfcRelAssociatesMaterial(
                 self.guid("material", name), None, None, None, group, self.material(name)
             )
-        if contained:
+        by_storey.setdefault(self.storey.id(), [])[:0] = contained
+        for storey_id, group in by_storey.items():
+            if not group:
+                continue
+            storey = f.by_id(storey_id)
+            key = "contained" if storey == self.storey else f"contained-{storey.GlobalId}"
             f.createIfcRelContainedInSpatialStructure(
-                self.guid("contained"), None, None, None, contained, self.storey
+                self.guid(key), None, None, None, group, storey
             )
         for (parent, partner), group in fasteners.items():
             if partner is None or parent not in elements:
@@ -568,28 +630,9 @@ class _Writer:
         self.pset(entity, PSET_OBSTACLE, o.name, props)
         return entity
 
-    def walls(self, walls: dict[str, list[Any]]) -> dict[str, Any]:
-        """One IfcElementAssembly per wall the pieces build (their source wall's GlobalId
-        and Name kept), aggregating them, and the wall's openings voiding it."""
+    def wall_openings(self, out: dict[str, Any]) -> None:
+        """The walls' openings, each voiding its source wall (else its frame)."""
         f = self.f
-        out: dict[str, Any] = {}
-        for wall, parts in walls.items():
-            match = _WALL.fullmatch(wall.strip())
-            name, guid = (match.group(1), match.group(2)) if match else (wall, None)
-            if guid is not None and guid in self._used_guids:
-                guid = None
-            if guid is not None:
-                self._used_guids.add(guid)
-            host = f.create_entity(
-                "IfcElementAssembly",
-                GlobalId=guid or self.guid("wall", wall),
-                Name=name,
-                ObjectType="framed wall",
-                ObjectPlacement=self.placement(self.storey_placement),
-                PredefinedType="USERDEFINED",
-            )
-            f.createIfcRelAggregates(self.guid("wall-parts", wall), None, None, None, host, parts)
-            out[wall] = host
         for index, opening in enumerate(self.openings):
             voided = out.get(opening.wall)
             if voided is None or min(opening.size) <= 0:
@@ -608,7 +651,6 @@ class _Writer:
             f.createIfcRelVoidsElement(
                 self.guid("wall-voids", opening.wall, str(index)), None, None, None, voided, element
             )
-        return out
 
     def schedule(self, elements: dict[str, Any]) -> None:
         ordered = [c for c in self.site.targets if c.order is not None]
@@ -710,7 +752,6 @@ class WallOpening:
 
 
 _SOURCE_GUID = re.compile(r"#\d+ \(([0-9A-Za-z_$]{22})\)")
-_WALL = re.compile(r"(.*) \(([0-9A-Za-z_$]{22})\)")
 
 
 def _metres(text: str | None) -> float | None:

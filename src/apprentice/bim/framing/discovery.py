@@ -190,8 +190,12 @@ def _host_chain(entity: Any) -> list[Any]:
 def _wall_host(chain: list[Any]) -> Any:
     """The wall a piece builds: the nearest IfcWall above it, else the nearest assembly
     (an IfcWall that aggregates a frame assembly is the wall, the assembly its frame)."""
+    from apprentice.bim.ifc_merge import ROBOT_FRAME
+
+    # a robot-ready export's frame assembly stands for the source wall that aggregates it
+    hosts = [h for h in chain if getattr(h, "ObjectType", None) != ROBOT_FRAME] or chain
     for cls in WALL_HOSTS:
-        for host in chain:
+        for host in hosts:
             if host.is_a(cls):
                 return host
     return None
@@ -201,6 +205,13 @@ def _container(entity: Any) -> Any:
     for rel in getattr(entity, "ContainedInStructure", None) or ():
         return rel.RelatingStructure
     return None
+
+
+def container_of(entity: Any) -> Any:
+    """The spatial structure (storey) an element, or the outermost element aggregating
+    it, is contained in; None if there is none."""
+    chain = _host_chain(entity)
+    return _container(chain[-1] if chain else entity)
 
 
 def _yaw_of(kind: str, shape: Shape) -> float | None:
