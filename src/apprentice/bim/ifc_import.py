@@ -117,6 +117,7 @@ __all__ = [
     "orthonormal",
     "read_psets",
     "site_from_ifc",
+    "site_of",
     "site_properties",
     "unit_scale",
 ]
@@ -535,7 +536,12 @@ def load_ifc_site(
 ) -> Site:
     """Read a robot-ready site from an IFC4 / IFC4X3 (or migrated IFC2X3) file."""
     path = Path(path)
-    model = open_ifc(path, notes)
+    return site_of(open_ifc(path, notes), path, registry)
+
+
+def site_of(model: Any, path: str | Path, registry: Registry | None = None) -> Site:
+    """:func:`site_from_ifc` of an opened model, a failure explained against its file."""
+    path = Path(path)
     try:
         return site_from_ifc(model, source=str(path), registry=registry)
     except (AttributeError, TypeError, ValueError, KeyError, IndexError, RuntimeError) as exc:

@@ -8,6 +8,8 @@ checked for reach. It returns what was found; the command prints it.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,13 +30,91 @@ class Validation:
     damaged: bool = False
 
 
-def _schema_errors(path: Path) -> list[dict[str, Any]]:
+def _schema_errors(target: Any) -> list[dict[str, Any]]:
+    """IfcOpenShell's schema validation with express (where-) rules of a path or model."""
     import ifcopenshell.validate
 
     validate: Any = ifcopenshell.validate
     logger = validate.json_logger()
-    validate.validate(str(path), logger, express_rules=True)
+    with _compiled_rules_cached():
+        validate.validate(target, logger, express_rules=True)
     return [dict(s) for s in logger.statements if s.get("level", "error") == "error"]
+
+
+@contextmanager
+def _compiled_rules_cached() -> Iterator[None]:
+    """Reuse the compiled where-rules between runs.
+
+    IfcOpenShell's rule executor parses its generated ``rules/IFC4.py``, rewrites every
+    assert with pytest's assertion rewriter and compiles it on every call: 10-12 s of a
+    validation, the same each time. The code object is cached (marshal, keyed by the
+    rules' source, Python and pytest versions) under ``$XDG_CACHE_HOME/apprentice``;
+    the executor runs unchanged on it."""
+    import ast
+    import builtins
+    import hashlib
+    import marshal
+    import os
+    import sys
+    import types
+
+    import _pytest
+    import ifcopenshell.express.rule_executor as executor
+    from _pytest.assertion import rewrite
+
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "apprentice"
+
+    class Cached:
+        def __init__(self, code: Any, cache: Path | None) -> None:
+            self.code, self.cache = code, cache
+
+    def cache_file(source: str) -> Path:
+        key = f"{sys.version}|{_pytest.__version__}|{source}".encode()
+        return base / f"ifc-rules-{hashlib.sha256(key).hexdigest()[:24]}.marshal"
+
+    def parse(source: str, *args: Any, **kwargs: Any) -> Any:
+        cache = cache_file(source)
+        try:
+            return Cached(marshal.loads(cache.read_bytes()), None)
+        except (OSError, ValueError, EOFError, TypeError):
+            tree = ast.parse(source, *args, **kwargs)
+            setattr(tree, "_apprentice_cache", cache)  # noqa: B010 (an ast node takes it)
+            return tree
+
+    real_rewrite = rewrite.rewrite_asserts
+
+    def rewrite_asserts(mod: Any, *args: Any, **kwargs: Any) -> None:
+        if not isinstance(mod, Cached):
+            real_rewrite(mod, *args, **kwargs)
+
+    def compile_(tree: Any, *args: Any, **kwargs: Any) -> Any:
+        if isinstance(tree, Cached):
+            return tree.code
+        code = builtins.compile(tree, *args, **kwargs)
+        cache = getattr(tree, "_apprentice_cache", None)
+        if cache is not None:
+            try:
+                cache.parent.mkdir(parents=True, exist_ok=True)
+                tmp = cache.with_suffix(f".{os.getpid()}.tmp")
+                tmp.write_bytes(marshal.dumps(code))
+                tmp.replace(cache)
+            except OSError:
+                pass  # a read-only home: no cache, the same result
+        return code
+
+    saved = (executor.__dict__.get("ast"), executor.__dict__.get("compile"))
+    setattr(executor, "ast", types.SimpleNamespace(parse=parse))  # noqa: B010
+    setattr(executor, "compile", compile_)  # noqa: B010
+    setattr(rewrite, "rewrite_asserts", rewrite_asserts)  # noqa: B010
+    try:
+        yield
+    finally:
+        setattr(rewrite, "rewrite_asserts", real_rewrite)  # noqa: B010
+        setattr(executor, "ast", saved[0])  # noqa: B010
+        if saved[1] is None:
+            delattr(executor, "compile")
+        else:
+            setattr(executor, "compile", saved[1])  # noqa: B010
 
 
 def _describe_statement(statement: dict[str, Any]) -> str:
@@ -63,7 +143,7 @@ def validate_file(path: str | Path) -> Validation:
     found = Validation({"file": str(path), "valid": False})
     report = found.report
     if path.suffix.lower() == ".ifc":
-        from apprentice.bim.ifc_import import load_ifc_site, open_ifc
+        from apprentice.bim.ifc_import import open_ifc, site_of
         from apprentice.bim.ifc_integrity import check_ifc_file
 
         try:
@@ -73,13 +153,14 @@ def validate_file(path: str | Path) -> Validation:
             found.problems.append(str(error))
             found.damaged = True
             return found
-        model = open_ifc(path)  # schema check (IFC4 / IFC4X3) and parse
+        notes: list[str] = []
+        model = open_ifc(path, notes)  # schema check (IFC4 / IFC4X3) and parse, once
         report["schema"] = str(model.schema_identifier)
-        errors = _schema_errors(path)
+        errors = _schema_errors(path if notes else model)  # a migrated file: as written
         report["schema_errors"] = [_describe_statement(s) for s in errors]
         found.problems += [f"{path}: {text}" for text in report["schema_errors"]]
         try:
-            found.site = load_ifc_site(path)
+            found.site = site_of(model, path)
             check_sites_runnable([found.site])  # every pose within reach of its device
         except InputError as error:
             report["robot_error"] = str(error)
