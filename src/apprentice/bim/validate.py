@@ -132,11 +132,33 @@ def _describe_statement(statement: dict[str, Any]) -> str:
     return where + " ".join(message.split())
 
 
-def validate_file(path: str | Path) -> Validation:
+def group_problems(problems: list[str]) -> list[str]:
+    """Schema problems grouped by rule: the same text on many entities is one line with
+    how many entities break it and the first of them (735 lines said less than 12)."""
+    kinds: dict[str, list[str]] = {}
+    for text in problems:
+        where, _, rest = text.partition(": ") if text.startswith("component ") else ("", "", text)
+        kinds.setdefault(rest, []).append(where.removeprefix("component "))
+    out = []
+    for rest, wheres in kinds.items():
+        named = [w for w in wheres if w]
+        if len(wheres) == 1:
+            out.append(f"component {named[0]}: {rest}" if named else rest)
+        else:
+            first = f", e.g. {named[0]}" if named else ""
+            out.append(f"{len(wheres)} entities: {rest}{first}")
+    return out
+
+
+def validate_file(
+    path: str | Path, *, ids: str | Path | None = None, bcf: str | Path | None = None
+) -> Validation:
     """Check an IFC against its schema and the robot attributes (or check a site file).
 
     A site file that cannot be read, or whose poses are out of reach, raises
-    InputError as any bad input does."""
+    InputError as any bad input does. ``ids`` (a path) checks an IFC against an
+    IDS file too (``bcf`` alone: the shipped robot-ready IDS), ``bcf`` writes its failures
+    as BCF (one topic per failing element)."""
     from apprentice.site.reach import check_sites_runnable
 
     path = Path(path)
@@ -158,7 +180,16 @@ def validate_file(path: str | Path) -> Validation:
         report["schema"] = str(model.schema_identifier)
         errors = _schema_errors(path if notes else model)  # a migrated file: as written
         report["schema_errors"] = [_describe_statement(s) for s in errors]
-        found.problems += [f"{path}: {text}" for text in report["schema_errors"]]
+        found.problems += [f"{path}: {text}" for text in group_problems(report["schema_errors"])]
+        if ids is not None or bcf is not None:
+            from apprentice.bim.ids_check import check_ids, write_bcf
+
+            checked = check_ids(model, ids)
+            report["ids"] = checked.to_json()
+            found.problems += [f"{path}: {line}" for line in checked.lines()]
+            if bcf is not None:
+                write_bcf(checked, bcf)
+                report["bcf"] = {"file": str(bcf), "topics": len(checked.failing)}
         try:
             found.site = site_of(model, path)
             check_sites_runnable([found.site])  # every pose within reach of its device

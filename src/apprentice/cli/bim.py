@@ -5,7 +5,7 @@ Registered by :func:`register` on the top-level subparsers::
     apprentice bim import FILE.ifc --out site.yaml
     apprentice bim export site.yaml --out FILE.ifc [--schema IFC4|IFC4X3]
     apprentice bim frame FILE.ifc [--rules RULES] --out site.yaml|site.json|FILE.ifc
-    apprentice bim validate FILE [--json]
+    apprentice bim validate FILE [--json] [--ids [SPEC.ids]] [--bcf OUT.bcf]
 
 Every handler returns an exit status: 0 success, 2 bad input (the message on
 stderr names the file, the entity as ``#id (GlobalId)`` and the field).
@@ -130,7 +130,12 @@ def cmd_validate(args: argparse.Namespace) -> int:
     from apprentice.bim.validate import validate_file
     from apprentice.errors.rendering import shorten
 
-    found = validate_file(args.file)
+    if args.bcf is not None:
+        _check_out(args.bcf, (".bcf", ".bcfzip"))
+    ids: Path | None = None
+    if args.ids is not None or args.bcf is not None:
+        ids = Path(args.ids) if args.ids else _default_ids()
+    found = validate_file(args.file, ids=ids, bcf=args.bcf)
     if found.problems:
         if args.json:
             sys.stdout.write(json.dumps(found.report) + "\n")
@@ -144,6 +149,12 @@ def cmd_validate(args: argparse.Namespace) -> int:
         what = f"valid {report['schema']}, " if "schema" in report else "valid site, "
         print(f"{args.file}: {what}robot-ready: {_summary(found.site)}")
     return 0
+
+
+def _default_ids() -> Path:
+    from apprentice.bim.ids_check import default_ids_path
+
+    return default_ids_path()
 
 
 def register(subparsers: Any) -> argparse.ArgumentParser:
@@ -182,5 +193,12 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p = sub.add_parser("validate", help="check an IFC (schema + robot attributes) or a site file")
     p.add_argument("file")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument(
+        "--ids",
+        nargs="?",
+        const="",
+        help="also check against an IDS 1.0 file (default: the shipped robot-ready.ids)",
+    )
+    p.add_argument("--bcf", help="write the IDS failures as BCF, one topic per element")
     p.set_defaults(func=cmd_validate)
     return bim
