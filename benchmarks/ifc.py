@@ -12,19 +12,26 @@ Timed, each as a fresh process exactly as typed by a user (wall clock):
 * ``apprentice bim frame house.ifc --rules R --out job.yaml``  (target <= 5 s)
 * ``apprentice bim frame house.ifc --rules R --out job.ifc``   (the robot-ready export)
 * ``apprentice bim import job.ifc --out back.yaml``           (target <= 3 s)
-* ``apprentice bim validate job.ifc``                          (schema + express rules)
+* ``apprentice bim validate job.ifc``                          (schema + express rules;
+  the first run compiles IfcOpenShell's where-rules and caches them: timed apart as
+  ``validate_cold_s``, the rest as ``validate_s``, goal <= ``import_s``)
 
 Baselines in the same run, the strongest simple ones: a process that only imports
 IfcOpenShell and parses the same file (``ifcopenshell.open``), and one that only loads
 the YAML it wrote (``load_site``). Figures are medians of ``--repeat`` runs; the
 machine may be shared, so read ratios to the baselines rather than absolute seconds.
 
-    .venv/bin/python benchmarks/ifc.py [--walls 73] [--repeat 3] [--no-validate]
+    .venv/bin/python benchmarks/ifc.py [--walls 73] [--repeat 3] [--no-validate] [--json]
+
+``--json`` prints one JSON object (``frame_s``, ``frame_ifc_s``, ``import_s``,
+``validate_s``, ``validate_cold_s``, the baselines and the input's size) after the table.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import statistics
 import subprocess
 import sys
@@ -37,12 +44,12 @@ sys.path.insert(0, str(REPO / "tests"))
 
 from ifc_walls import IN, Opening, author_wall
 
-TARGETS = {"frame": 5.0, "import": 3.0}
+TARGETS: dict[str, float] = {"frame": 5.0, "import": 3.0}  # validate: <= import, set below
 
 
-def _run(args: list[str]) -> float:
+def _run(args: list[str], env: dict[str, str] | None = None) -> float:
     start = time.perf_counter()
-    done = subprocess.run(args, capture_output=True, text=True, check=False)
+    done = subprocess.run(args, capture_output=True, text=True, check=False, env=env)
     elapsed = time.perf_counter() - start
     if done.returncode != 0:
         raise SystemExit(f"failed ({done.returncode}): {' '.join(args)}\n{done.stderr}")
@@ -58,6 +65,7 @@ def main() -> int:
     parser.add_argument("--walls", type=int, default=73)
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--no-validate", action="store_true")
+    parser.add_argument("--json", action="store_true", help="also print one JSON object")
     args = parser.parse_args()
     py = sys.executable
     cli = [py, "-m", "apprentice.cli", "bim"]
@@ -105,9 +113,31 @@ def main() -> int:
             args.repeat,
         )
         rows.append(("load_site(back.yaml) (baseline)", load_yaml, None, ""))
+        figures: dict[str, float | int] = {
+            "walls": args.walls,
+            "members": members,
+            "fasteners": fasteners,
+            "house_mb": round(house.stat().st_size / 1e6, 2),
+            "job_mb": round(job_ifc.stat().st_size / 1e6, 2),
+            "parse_house_s": round(parse_house, 3),
+            "parse_job_s": round(parse_job, 3),
+            "frame_s": round(frame, 3),
+            "frame_ifc_s": round(frame_ifc_s, 3),
+            "import_s": round(imported, 3),
+            "load_yaml_s": round(load_yaml, 3),
+        }
         if not args.no_validate:
-            validate = _median([*cli, "validate", str(job_ifc)], 1)
-            rows.append(("bim validate (1 run)", validate, parse_job, ""))
+            with tempfile.TemporaryDirectory() as cache:  # a cold where-rule cache first
+                env = {**os.environ, "XDG_CACHE_HOME": cache}
+                cold = _run([*cli, "validate", str(job_ifc)], env)
+                validate = statistics.median(
+                    _run([*cli, "validate", str(job_ifc)], env) for _ in range(args.repeat)
+                )
+            rows.append(("bim validate (cold rule cache)", cold, parse_job, ""))
+            rows.append(("bim validate", validate, parse_job, "validate"))
+            figures["validate_cold_s"] = round(cold, 3)
+            figures["validate_s"] = round(validate, 3)
+            TARGETS["validate"] = imported
         print(f"parse only (ifcopenshell.open): house {parse_house:.2f} s, job {parse_job:.2f} s")
         print(f"{'command':<34}{'seconds':>9}{'x parse':>9}  target")
         for name, seconds, base, target in rows:
@@ -115,6 +145,12 @@ def main() -> int:
             goal = TARGETS.get(target)
             verdict = f"<= {goal:g} s {'ok' if seconds <= goal else 'OVER'}" if goal else ""
             print(f"{name:<34}{seconds:>9.2f}{ratio}  {verdict}")
+        if args.json:
+            figures["frame_ok"] = int(frame <= TARGETS["frame"])
+            figures["import_ok"] = int(imported <= TARGETS["import"])
+            if "validate_s" in figures:
+                figures["validate_ok"] = int(figures["validate_s"] <= imported)
+            print(json.dumps(figures))
     return 0
 
 

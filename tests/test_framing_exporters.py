@@ -219,3 +219,33 @@ def test_face_nails_through_two_studs_report_how_far_they_come_out(plain: Any) -
     nails = [c for c in plain.site.components if c.attributes.get("protrudes")]
     assert len(nails) == n
     assert all(float(c.attributes["protrudes"]) == pytest.approx(0.0127) for c in nails)
+
+
+# --------------------------------------------------------------------------- schema reach
+@pytest.mark.parametrize(
+    ("schema", "declared", "nearest"),
+    [
+        ("IFC4", "IFC4RC4", "IFC4"),
+        ("IFC4X3", "IFC4X3_RC2", "IFC4X3_ADD2"),
+        ("IFC2X3", "IFC2X_FINAL", "IFC2X3"),
+    ],
+)
+def test_pre_release_schema_names_are_read_as_the_nearest_schema_saying_so(
+    tmp_path: Path, schema: str, declared: str, nearest: str
+) -> None:
+    base = author_wall(tmp_path / "base.ifc", schema=schema, panels=("back",))
+    text = base.read_text(encoding="latin-1")
+    tag = "IFC4X3_ADD2" if schema == "IFC4X3" else schema
+    assert f"FILE_SCHEMA(('{tag}'))" in text
+    renamed = tmp_path / "renamed.ifc"
+    renamed.write_text(text.replace(f"FILE_SCHEMA(('{tag}'))", f"FILE_SCHEMA(('{declared}'))"))
+    expected = frame_ifc(base)
+    result = frame_ifc(renamed)
+    assert dict(result.counts) == dict(expected.counts)
+    (line,) = [w for w in result.warnings if "nearest schema" in w]
+    assert line == (
+        f"{renamed}: {declared} (a pre-release or older schema) read as {nearest}, "
+        "the nearest schema IfcOpenShell has"
+    )
+    run = _cli("bim", "frame", str(renamed), "--out", str(tmp_path / "job.yaml"))
+    assert run.returncode == 0 and line in run.stderr

@@ -7,6 +7,7 @@ Imports nothing else of :mod:`apprentice.bim`, so the geometry and discovery rea
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -87,8 +88,9 @@ def open_ifc(path: str | Path, notes: list[str] | None = None) -> Any:
     if not path.is_file():
         raise InputError("no such file", file=source)
     declared = _header_schema(path)
-    readable = (*SUPPORTED_SCHEMAS, *MIGRATED_SCHEMAS)
-    if declared is not None and _family_or_old(declared) is None:
+    readable = (*SUPPORTED_SCHEMAS, *MIGRATED_SCHEMAS, *NEAREST_SCHEMAS)
+    nearest = nearest_schema(declared) if declared is not None else None
+    if declared is not None and _family_or_old(declared) is None and nearest is None:
         raise InputError(
             f"unsupported IFC schema {declared!r}",
             file=source,
@@ -99,7 +101,17 @@ def open_ifc(path: str | Path, notes: list[str] | None = None) -> Any:
 
     check_ifc_file(path)  # truncated / damaged STEP text: exit 2 naming the line
     try:
-        model = ifcopenshell.open(source)
+        if nearest is not None and declared is not None:
+            model = _open_as(path, declared, nearest)
+            if notes is not None:
+                notes.append(
+                    f"{source}: {declared} (a pre-release or older schema) read as {nearest}, "
+                    "the nearest schema IfcOpenShell has"
+                )
+        else:
+            model = ifcopenshell.open(source)
+    except InputError:
+        raise
     except Exception as exc:  # IfcOpenShell raises plain exceptions for parse errors
         raise InputError(f"cannot read IFC: {exc}", file=source) from None
     family = _family_or_old(model.schema_identifier)
@@ -118,6 +130,42 @@ def open_ifc(path: str | Path, notes: list[str] | None = None) -> Any:
         if notes is not None:
             notes.append(f"{source}: {family} file, migrated to IFC4 in memory")
     return model
+
+
+#: Schema names IfcOpenShell has no schema for, read as the nearest one it has: the
+#: IFC4 release candidates as IFC4, the IFC4X3 candidates as IFC4X3_ADD2, IFC2x / IFC2x2
+#: as IFC2X3 (then migrated to IFC4 like any IFC2X3 file).
+NEAREST_SCHEMAS: tuple[str, ...] = ("IFC4RC1-4", "IFC4X3_RC1-4", "IFC2X_FINAL", "IFC2X2_FINAL")
+
+
+def nearest_schema(identifier: str) -> str | None:
+    """The schema IfcOpenShell has nearest to a FILE_SCHEMA it has not, or None (it has
+    it, or none is near)."""
+    upper = identifier.upper().strip()
+    if re.fullmatch(r"IFC4RC\d", upper):
+        return "IFC4"
+    if re.fullmatch(r"IFC4X3_RC\d", upper):
+        return "IFC4X3_ADD2"
+    if upper in ("IFC2X", "IFC2X_FINAL", "IFC2X2", "IFC2X2_FINAL"):
+        return "IFC2X3"
+    return None
+
+
+def _open_as(path: Path, declared: str, nearest: str) -> Any:
+    """Parse a file as ``nearest`` (its FILE_SCHEMA rewritten in memory, the file kept)."""
+    import ifcopenshell
+
+    text = path.read_text(encoding="latin-1")
+    pattern = re.compile(r"(FILE_SCHEMA\s*\(\s*\(\s*')" + re.escape(declared) + "'", re.I)
+    rewritten, n = pattern.subn(lambda m: m.group(1) + nearest + "'", text, count=1)
+    if n != 1:
+        raise InputError("cannot find FILE_SCHEMA in the header", file=str(path))
+    try:
+        return ifcopenshell.file.from_string(rewritten)
+    except Exception as exc:
+        raise InputError(
+            f"cannot read {declared} as {nearest}: {exc}", file=str(path), field="FILE_SCHEMA"
+        ) from None
 
 
 def _family_or_old(identifier: str) -> str | None:
