@@ -249,3 +249,11 @@ def test_pre_release_schema_names_are_read_as_the_nearest_schema_saying_so(
     )
     run = _cli("bim", "frame", str(renamed), "--out", str(tmp_path / "job.yaml"))
     assert run.returncode == 0 and line in run.stderr
+
+
+def test_a_5_in_cripple_over_a_deep_header_is_framed_not_skipped(tmp_path: Path) -> None:
+    # double top plate: the cripples over the 5-1/2 in header are 5 in (127 mm) long
+    path = author_wall(tmp_path / "w.ifc", openings=[authoring.WINDOW], double_top=True, panels=())
+    result = frame_ifc(path)
+    assert result.counts["targets cripple"] == 4
+    assert not [w for w in result.warnings if w.startswith("skipped")]

@@ -162,8 +162,9 @@ MIN_SECTION = 0.010
 MAX_SECTION = 0.60
 MAX_LENGTH = 20.0
 MAX_PANEL_THICKNESS = 0.06
-#: The smallest member a robot frames (metres): a 1x2 furring strip is 19 x 38 x 300 mm.
-MIN_MEMBER_LENGTH = 0.15
+#: The shortest member a robot frames (metres): a cripple over a deep header can be
+#: 5 in (127 mm), a block 2 in; below 30 mm it is no framing member.
+MIN_MEMBER_LENGTH = 0.03
 #: The smallest panel (metres): thinner than 3 mm or narrower than 0.1 m is no board.
 MIN_PANEL_THICKNESS = 0.003
 MIN_PANEL_SIDE = 0.10
