@@ -180,3 +180,29 @@ def nailed_wall(path: Path, nails: int = 4) -> Path:
     ifcopenshell.api.aggregate.assign_object(model, products=fasteners, relating_object=assembly)
     model.write(str(path))
     return path
+
+
+def ifc2x3_curved_profile(path: Path) -> Path:
+    """IFC2X3, the first stud's rectangle drawn as an IfcArbitraryClosedProfileDef whose
+    outer curve is an Ifc2DCompositeCurve of polylines and an IfcTrimmedCurve (as Revit
+    and ArchiCAD IFC2X3 exports draw profiles); the same shape as the rectangle."""
+    author_wall(path, schema="IFC2X3", panels=("back",))
+    m = ifcopenshell.open(str(path))
+    stud = next(e for e in m.by_type("IfcMember") if e.Name.startswith("stud"))
+    (solid,) = stud.Representation.Representations[0].Items
+    hx, hy = solid.SweptArea.XDim / 2, solid.SweptArea.YDim / 2
+    p = [m.createIfcCartesianPoint(xy) for xy in ((-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy))]
+    line = m.createIfcLine(p[2], m.createIfcVector(m.createIfcDirection((-1.0, 0.0)), 1.0))
+    top = m.createIfcTrimmedCurve(
+        line,
+        [m.createIfcParameterValue(0.0)],
+        [m.createIfcParameterValue(2 * hx)],
+        True,
+        "PARAMETER",
+    )
+    pieces = (m.createIfcPolyline(p[:3]), top, m.createIfcPolyline([p[3], p[0]]))
+    segments = [m.createIfcCompositeCurveSegment("CONTINUOUS", True, c) for c in pieces]
+    curve = m.create_entity("Ifc2DCompositeCurve", Segments=segments, SelfIntersect=False)
+    solid.SweptArea = m.createIfcArbitraryClosedProfileDef("AREA", None, curve)
+    m.write(str(path))
+    return path

@@ -257,3 +257,14 @@ def test_a_5_in_cripple_over_a_deep_header_is_framed_not_skipped(tmp_path: Path)
     result = frame_ifc(path)
     assert result.counts["targets cripple"] == 4
     assert not [w for w in result.warnings if w.startswith("skipped")]
+
+
+def test_an_ifc2x3_profile_of_composite_and_trimmed_curves_migrates_and_frames(
+    tmp_path: Path,
+) -> None:
+    path = authoring.ifc2x3_curved_profile(tmp_path / "curves.ifc")
+    assert "IFC2DCOMPOSITECURVE" in path.read_text() and "IFCTRIMMEDCURVE" in path.read_text()
+    plain = frame_ifc(author_wall(tmp_path / "plain.ifc", schema="IFC2X3", panels=("back",)))
+    result = frame_ifc(path)
+    assert dict(result.counts) == dict(plain.counts)
+    assert any("IFC2X3 file, migrated to IFC4 in memory" in w for w in result.warnings)

@@ -67,12 +67,36 @@ def migrate_to_ifc4(model: Any) -> Any:
     import ifcopenshell
     import ifcopenshell.util.schema
 
+    _replace_2d_composite_curves(model)
     new = ifcopenshell.file(schema="IFC4")
     migrator = ifcopenshell.util.schema.Migrator()
     with contextlib.redirect_stdout(io.StringIO()):
         for element in model:
             migrator.migrate(element, new)
     return new
+
+
+def _replace_2d_composite_curves(model: Any) -> None:
+    """IFC2X3's Ifc2DCompositeCurve (gone in IFC4, where the migrator stops on it) as the
+    IfcCompositeCurve it specialises: the same segments, the same self-intersection."""
+    try:
+        curves = [
+            c for c in model.by_type("Ifc2DCompositeCurve") if c.is_a() == "Ifc2DCompositeCurve"
+        ]
+    except RuntimeError:  # not in this schema
+        return
+    for old in curves:
+        plain = model.create_entity(
+            "IfcCompositeCurve", Segments=old.Segments, SelfIntersect=old.SelfIntersect
+        )
+        for holder in model.get_inverse(old):
+            for index in range(len(holder)):
+                value = holder[index]
+                if value == old:
+                    holder[index] = plain
+                elif isinstance(value, tuple) and any(v == old for v in value):
+                    holder[index] = tuple(plain if v == old else v for v in value)
+        model.remove(old)
 
 
 def open_ifc(path: str | Path, notes: list[str] | None = None) -> Any:
