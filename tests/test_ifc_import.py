@@ -310,15 +310,29 @@ def _bad(tmp_path: Path, mutate: Any, name: str) -> tuple[Path, Any]:
 
 
 def test_unsupported_schema(tmp_path: Path) -> None:
+    from apprentice.bim.ifc_file import NEAREST_SCHEMAS
+    from apprentice.bim.ifc_import import open_ifc
+
     model = ifcopenshell.file(schema="IFC2X3")
     model.createIfcProject(ifcopenshell.guid.new())
     model.write(str(tmp_path / "old.ifc"))
-    text = (tmp_path / "old.ifc").read_text(encoding="utf-8").replace("'IFC2X3'", "'IFC2X2_FINAL'")
+    text = (tmp_path / "old.ifc").read_text(encoding="utf-8").replace("'IFC2X3'", "'IFC1_5'")
     (tmp_path / "older.ifc").write_text(text, encoding="utf-8")
     with pytest.raises(InputError) as info:
         load_ifc_site(tmp_path / "older.ifc")
-    assert info.value.field == "FILE_SCHEMA" and "IFC2X2_FINAL" in str(info.value)
-    assert set(info.value.valid or ()) == {"IFC2X3", "IFC4", "IFC4X3"}
+    assert info.value.field == "FILE_SCHEMA" and "IFC1_5" in str(info.value)
+    assert set(info.value.valid or ()) == {
+        "IFC2X3",
+        "IFC4",
+        "IFC4X3",
+        *NEAREST_SCHEMAS,
+    }
+    # IFC2x2 is near enough: read as IFC2X3 (then migrated), said in one line each
+    (tmp_path / "ifc2x2.ifc").write_text(text.replace("'IFC1_5'", "'IFC2X2_FINAL'"))
+    notes: list[str] = []
+    model = open_ifc(tmp_path / "ifc2x2.ifc", notes)
+    assert model.schema_identifier.upper().startswith("IFC4")
+    assert "IFC2X2_FINAL (a pre-release or older schema) read as IFC2X3" in notes[0]
 
 
 def test_ifc2x3_is_migrated_in_memory_and_said_so(tmp_path: Path) -> None:
