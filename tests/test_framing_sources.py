@@ -20,7 +20,7 @@ import pytest
 pytest.importorskip("ifcopenshell")
 
 from apprentice.bim.framing import frame_ifc
-from apprentice.errors import InputError
+from apprentice.bim.ifc_merge import ROBOT_FRAME
 from apprentice.site.model import Site
 from ifc_walls import IN, Opening, author_wall
 
@@ -123,18 +123,41 @@ def test_glazing_mullions_and_steel_are_skipped_one_line_per_kind(tmp_path: Path
     assert sources == {"IfcMember", "IfcPlate"}
 
 
-def test_a_zero_length_direction_is_refused_naming_the_element(tmp_path: Path) -> None:
+def test_a_zero_length_direction_reads_as_the_default_axis_naming_the_element(
+    tmp_path: Path,
+) -> None:
     import ifcopenshell
 
+    plain = frame_ifc(author_wall(tmp_path / "plain.ifc", panels=()))
     path = author_wall(tmp_path / "wall.ifc", panels=())
     model = ifcopenshell.open(str(path))
-    member = model.by_type("IfcMember")[3]
+    member = model.by_type("IfcMember")[3]  # a stud: Axis z, RefDirection x (the default)
     member.ObjectPlacement.RelativePlacement.RefDirection.DirectionRatios = (0.0, 0.0, 0.0)
     model.write(str(path))
-    with pytest.raises(InputError) as info:
-        frame_ifc(path)
-    assert "zero-length IfcDirection" in str(info.value)
-    assert info.value.component is not None and member.GlobalId in info.value.component
+    result = frame_ifc(path)
+    assert dict(result.counts) == dict(plain.counts)
+    (note,) = [w for w in result.warnings if "degenerate IfcDirection" in w]
+    assert "of 1 elements as the default axis" in note and member.GlobalId in note
+
+
+def test_an_element_that_cannot_be_read_is_skipped_by_name_and_the_rest_frames(
+    tmp_path: Path,
+) -> None:
+    import ifcopenshell
+
+    plain = frame_ifc(author_wall(tmp_path / "plain.ifc", panels=()))
+    path = author_wall(tmp_path / "wall.ifc", panels=())
+    model = ifcopenshell.open(str(path))
+    broken = [m for m in model.by_type("IfcMember") if m.Name.startswith("stud")][2:4]
+    for member in broken:
+        member.ObjectPlacement = None
+    model.write(str(path))
+    result = frame_ifc(path)
+    (line,) = [w for w in result.warnings if "cannot be read" in w]
+    assert line.startswith("skipped 2 elements that cannot be read: ")
+    assert broken[0].GlobalId in line and "IfcLocalPlacement" in line and "1 more" in line
+    assert result.counts["targets stud"] == plain.counts["targets stud"] - 2
+    assert 0 < result.counts["fasteners"] < plain.counts["fasteners"]
 
 
 # --------------------------------------------------------------------------- public models
@@ -247,11 +270,16 @@ def test_export_keeps_walls_openings_materials_guids_and_fastener_sizes(tmp_path
     assert [s for s in logger.statements if s.get("level") == "error"] == []
     model = ifcopenshell.open(str(out))
     original = ifcopenshell.open(str(source))
-    # the wall: an assembly with the source wall's GlobalId, aggregating every target
-    (wall,) = model.by_type("IfcElementAssembly")
+    # the source wall (an assembly here) keeps its GlobalId; it aggregates a new
+    # robot-ready frame assembly, which aggregates every target and fastener
+    (frame,) = [a for a in model.by_type("IfcElementAssembly") if a.ObjectType == ROBOT_FRAME]
+    wall = frame.Decomposes[0].RelatingObject
     assert wall.GlobalId == original.by_type("IfcElementAssembly")[0].GlobalId
-    parts = ifcopenshell.util.element.get_decomposition(wall)
-    assert len([p for p in parts if not p.is_a("IfcOpeningElement")]) == len(result.site.targets)
+    assert frame.GlobalId != wall.GlobalId
+    parts = [p for p in ifcopenshell.util.element.get_decomposition(wall) if p != frame]
+    assert len([p for p in parts if not p.is_a("IfcOpeningElement")]) == len(
+        result.site.targets
+    ) + len(_fasteners(result.site))
     # source GlobalIds kept on the pieces
     source_ids = {e.GlobalId for e in original.by_type("IfcMember") + original.by_type("IfcPlate")}
     kept = {e.GlobalId for e in model.by_type("IfcMember") + model.by_type("IfcPlate")}

@@ -60,13 +60,28 @@ from apprentice.bim.framing.geometry import (
     tuple3,
 )
 from apprentice.bim.framing.layout import Builder
+from apprentice.bim.framing.modelled import (
+    FASTENER_CLASSES,
+    modelled_fasteners,
+    protrusion_lines,
+    use_modelled,
+)
 from apprentice.bim.framing.rules import FramingRules, load_rules
 from apprentice.bim.ifc_export import WallOpening
+from apprentice.bim.ifc_geometry import length_unit_name
 from apprentice.bim.ifc_import import entity_label, open_ifc, unit_scale
 from apprentice.errors import InputError
 from apprentice.primitives import Registry, default_registry
 from apprentice.scene.pose import Pose, wrap_angle
-from apprentice.site.model import Component, Device, Obstacle, Site, Units, arm_spec
+from apprentice.site.model import (
+    LENGTH_UNITS,
+    Component,
+    Device,
+    Obstacle,
+    Site,
+    Units,
+    arm_spec,
+)
 
 
 @dataclass
@@ -122,12 +137,27 @@ def frame_ifc(
     scale = unit_scale(model)
     discovery = collect(model, scale, source, skip=_staging_stock_of(model))
     groups = discovery.groups
+    unit = unit_text(scale)
     if not groups:
-        raise InputError(_nothing_to_frame(discovery), file=source)
+        raise InputError(_nothing_to_frame(discovery, unit), file=source)
     if wall is not None:
         groups = _pick_wall(groups, wall, source)
     builder = Builder(rules, source)
-    builder.warnings += notes + discovery.skip_lines()
+    builder.warnings += notes + discovery.notes + discovery.skip_lines()
+    studless = [_wall_label(i, g) for i, g in enumerate(groups) if not _has_studs(g)]
+    groups = [g for g in groups if _has_studs(g)]
+    if not groups:
+        raise InputError(
+            f"no studs to frame: {len(studless)} walls have plates or panels but no upright "
+            f"member ({unit}); " + "; ".join(discovery.skip_lines() or ["nothing was skipped"]),
+            file=source,
+        )
+    if studless:
+        more = f" and {len(studless) - 1} more" if len(studless) > 1 else ""
+        builder.warnings.append(
+            f"skipped {len(studless)} walls without studs (plates or panels only): "
+            f"{studless[0]}{more}"
+        )
     ordered_all: list[tuple[Group, Piece]] = []
     order = 0
     role_counts: dict[str, int] = {}
@@ -146,6 +176,17 @@ def frame_ifc(
             ordered_all.append((group, piece))
         builder.joints(group, ordered)
         builder.panels(group, ordered)
+    has_fasteners = any(model.by_type(cls) for cls in FASTENER_CLASSES)
+    job_own = _staging_stock_of(model, "any") if has_fasteners else None
+    modelled, unreadable = modelled_fasteners(model, scale, skip=job_own)
+    if modelled:
+        use_modelled(builder, groups, modelled)
+    if unreadable:
+        more = f" and {len(unreadable) - 1} more" if len(unreadable) > 1 else ""
+        builder.warnings.append(
+            f"skipped {len(unreadable)} modelled fasteners that cannot be read: "
+            f"{unreadable[0]}{more}"
+        )
 
     # target poses (grip frame on the outer face) and approach
     first = groups[0]
@@ -154,6 +195,7 @@ def frame_ifc(
         _target_poses(builder, group, piece, placed[id(group)])
 
     wall_label = {id(g): _wall_label(i, g) for i, g in enumerate(groups)}
+    wall_meta = {id(g): _wall_meta(g) for g in groups}
     components: list[Component] = []
     for group, piece in ordered_all:
         components.append(
@@ -165,7 +207,9 @@ def frame_ifc(
                 type=piece.type,
                 order=piece.order,
                 connection=tuple(piece.connection),
-                attributes=MappingProxyType(_piece_attributes(piece, wall_label[id(group)])),
+                attributes=MappingProxyType(
+                    _piece_attributes(piece, wall_label[id(group)], wall_meta[id(group)])
+                ),
             )
         )
     along = []
@@ -176,6 +220,18 @@ def frame_ifc(
     materials = _materials(builder, first, [p for _g, p in ordered_all], span)
     components += materials
     fastener_list = fastener_components(builder)
+    if not fastener_list:
+        short = builder.short_warnings()
+        why = (
+            f"{len(short)} member pairs whose nails are too short, e.g. {short[0]}"
+            if short
+            else "members that do not touch, or sizes the rules cannot nail"
+        )
+        raise InputError(
+            f"the job would have 0 fasteners: no joint of {len(ordered_all)} pieces gets one "
+            f"from the rules ({rules.name}; {unit}): {why}",
+            file=source,
+        )
     components += fastener_list
     cell = _cell(rules, first, span)
     problems = _check_cell(rules, first, cell, components)
@@ -228,13 +284,20 @@ def frame_ifc(
     counts["targets"] = len(ordered_all)
     counts["materials"] = len(materials)
     counts["fasteners"] = len(fastener_list)
+    protruding = sum(1 for f in builder.fasteners if f.get("protrudes", 0.0) > 1e-6)
+    if protruding:
+        counts["fasteners protruding"] = protruding
     counts["obstacles"] = len(obstacles)
     return FramingResult(
         site=site,
         bbox=(tuple3(bbox_lo), tuple3(bbox_hi)),
         openings=tuple(openings),
         counts=MappingProxyType(counts),
-        warnings=tuple(dict.fromkeys(builder.warnings + builder.short_warnings())),
+        warnings=tuple(
+            dict.fromkeys(
+                builder.warnings + builder.short_warnings() + protrusion_lines(builder.fasteners)
+            )
+        ),
         rules=rules,
         wall_openings=tuple(_wall_openings(groups)),
     )
@@ -252,9 +315,24 @@ def _piece_type(piece: Piece) -> str:
     return f"{piece.kind}-{section}-{round(length)}mm"
 
 
-def _piece_attributes(piece: Piece, wall: str) -> dict[str, str]:
+def _wall_meta(group: Group) -> dict[str, str]:
+    """The source wall's class and storey (``Name (GlobalId)``), kept by the export."""
+    from apprentice.bim.framing.discovery import container_of
+
+    meta: dict[str, str] = {}
+    if group.wall is not None:
+        meta["wall_class"] = group.wall.is_a()
+    anchor = group.wall if group.wall is not None else group.pieces[0].entity
+    storey = container_of(anchor)
+    if storey is not None and getattr(storey, "GlobalId", None):
+        meta["storey"] = f"{storey.Name or storey.is_a()} ({storey.GlobalId})"
+    return meta
+
+
+def _piece_attributes(piece: Piece, wall: str, meta: Mapping[str, str]) -> dict[str, str]:
     attrs = {
         "wall": wall,
+        **meta,
         "role": piece.role,
         "size": size_text(piece.size),
         "ifc_source": piece.label,
@@ -657,20 +735,23 @@ def _fastener_attributes(f: dict[str, Any]) -> dict[str, str]:
     }
     if f.get("diameter"):
         attrs["diameter"] = fmt(f["diameter"])
+    if f.get("ifc_source"):
+        attrs["ifc_source"] = f["ifc_source"]  # a modelled fastener: the file's element
     if f.get("protrudes", 0.0) > 1e-9:
         attrs["protrudes"] = fmt(f["protrudes"])  # out of `into`'s far face (m)
     return attrs
 
 
-def _staging_stock_of(model: Any) -> Any:
+def _staging_stock_of(model: Any, layer: str = "material") -> Any:
     """A test for a robot-ready file's staging stock (RBT_Table9 Layer ``material``),
-    which is not framing: the file's targets are."""
+    which is not framing: the file's targets are. ``layer="any"``: anything carrying
+    RBT_Table9 (a robot-ready file's own fasteners, regenerated by the rules)."""
     from apprentice.bim.ifc_import import PSET_TABLE9, read_psets
 
     stock = {
         entity_id
         for entity_id, psets in read_psets(model, (PSET_TABLE9,)).items()
-        if str((psets.get(PSET_TABLE9) or {}).get("Layer", "")).lower() == "material"
+        if layer == "any" or str((psets.get(PSET_TABLE9) or {}).get("Layer", "")).lower() == layer
     }
 
     def skip(entity: Any) -> str | None:
@@ -683,14 +764,28 @@ def _staging_stock_of(model: Any) -> Any:
     return skip
 
 
-def _nothing_to_frame(discovery: Discovery) -> str:
+def _has_studs(group: Group) -> bool:
+    return any(p.kind == "stud" for p in group.pieces)
+
+
+def unit_text(scale: float) -> str:
+    """How the file's lengths were read, for refusals about sizes."""
+    name = length_unit_name(scale)
+    named = f"{name}" if math.isclose(LENGTH_UNITS[name], scale, rel_tol=1e-9) else "?"
+    return f"lengths read in the file's unit, {named} = {scale:g} m"
+
+
+def _nothing_to_frame(discovery: Discovery, unit: str) -> str:
     """The one-line refusal: what the file lacks, and what it has instead."""
     found = []
     if discovery.solid_walls:
         found.append(f"{discovery.solid_walls} IfcWall without framing inside (solid layers)")
     for kind, labels in discovery.skipped.items():
-        found.append(f"{len(labels)} {kind}")
+        example = f", e.g. {labels[0]}" if "physical minimum" in kind else ""
+        found.append(f"{len(labels)} {kind}{example}")
     has = "; found " + ", ".join(found) if found else ""
+    if any("physical minimum" in kind for kind in discovery.skipped):
+        return f"no wall framing to frame: members too small ({unit}: is the unit right?){has}"
     return (
         "no wall framing to frame: no wood studs, plates or sheathing panels (IfcMember STUD / "
         "PLATE, IfcColumn / IfcBeam with framing types, IfcPlate) with geometry" + has
