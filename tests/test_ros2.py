@@ -374,12 +374,13 @@ def test_stop_holds_the_arm_mid_motion_and_nothing_moves_until_resume(
 
 
 @pytest.mark.ros2
-def test_a_cell_silent_altogether_is_waited_for_but_a_silent_camera_is_not(
+def test_a_frozen_cell_is_noticed_by_the_watchdog_and_a_silent_camera_is_named(
     cell_factory: Any,
 ) -> None:
-    """Sensing waits judge silence against the rest of the cell: when nothing at all
-    arrives (a stalled process or network, every message queued), the wait goes on; a
-    pose topic silent while the joint states keep coming is an error naming it."""
+    """A cell that stops publishing altogether (a frozen controller) is noticed by the
+    joint-state watchdog long before it thaws, and the wait says so; once it publishes
+    again it counts as alive. A pose topic silent while the joint states keep coming is an
+    error naming it."""
     _needs_rclpy()
     from apprentice.ros2.twin import HEARD_WHILE_SILENT, Ros2Twin
 
@@ -389,17 +390,18 @@ def test_a_cell_silent_altogether_is_waited_for_but_a_silent_camera_is_not(
     twin.setup(site)
     try:
         cell.frozen.set()
-        drained = -1
-        while twin.joint_messages != drained:  # what was in flight when the cell froze
-            drained = twin.joint_messages
-            time.sleep(0.2)
-        thaw = threading.Timer(1.6, cell.frozen.clear)
+        thaw = threading.Timer(6.0, cell.frozen.clear)
         thaw.start()
-        begun = time.monotonic()
-        twin._wait_fresh(begun, 1.0, "after a stall")  # nothing for 1.6 s, then all of it
-        frozen_at_return = cell.frozen.is_set()
+        with pytest.raises(SensingError, match=r"after a freeze: the cell went silent") as e:
+            twin._wait_fresh(time.monotonic(), 30.0, "after a freeze")
+        assert cell.frozen.is_set(), "noticed only after the cell thawed"  # 6 s >> watchdog
+        assert "/joint_states" in str(e.value)
         thaw.join()
-        assert not frozen_at_return  # it waited past its 1.0 s for the cell to be heard
+        heard = twin.joint_messages
+        deadline = time.monotonic() + 10.0
+        while twin.joint_messages == heard and time.monotonic() < deadline:
+            time.sleep(0.02)
+        twin._wait_fresh(time.monotonic(), 5.0, "after the thaw")  # alive again
 
         cell.muted.add("panel-1")
         heard = twin.joint_messages

@@ -44,7 +44,7 @@ from apprentice.ros2.config import (
     cell_wire,
 )
 from apprentice.ros2.kinematics import JointModel
-from apprentice.ros2.node import RosNode, latched_qos
+from apprentice.ros2.node import RosNode, latched_qos, sensor_qos
 from apprentice.scene.at import at
 from apprentice.scene.pose import Pose
 from apprentice.site.model import Site
@@ -161,6 +161,8 @@ class SimulatedCell:
         #: empty trajectories received (a client telling the controller to hold)
         self.holds = 0
         self.trajectories = 0
+        #: set once a client announced a step on /apprentice/step (only then are steps awaited)
+        self.announcing = False
 
     # -- life cycle -------------------------------------------------------------------
     def start(self) -> SimulatedCell:
@@ -176,7 +178,7 @@ class SimulatedCell:
         group = ReentrantCallbackGroup()
         self._joint_pub = node.create_publisher(JointState, JOINT_STATES, 10)
         self._pose_pubs = {
-            name: node.create_publisher(PoseStamped, topic, 10)
+            name: node.create_publisher(PoseStamped, topic, sensor_qos())
             for name, topic in self.wire.pose_topics.items()
         }
         node.create_subscription(String, STEP, self._on_step, latched_qos(), callback_group=group)
@@ -247,6 +249,7 @@ class SimulatedCell:
             self._note(f"ignored a step announcement that is not valid JSON: {exc}")
             return
         with self._steps_changed:
+            self.announcing = True
             queue = self._steps.get(step.device)
             if queue is None:
                 return
@@ -256,8 +259,9 @@ class SimulatedCell:
             self._steps_changed.notify_all()
 
     def _take_step(self, device: str, primitives: Sequence[str]) -> Step | None:
-        """The oldest announced, unused step of ``device`` for one of ``primitives``."""
-        deadline = time.monotonic() + STEP_WAIT
+        """The oldest announced, unused step of ``device`` for one of ``primitives``; a client
+        that never announced steps is not waited for (no private side channel needed)."""
+        deadline = time.monotonic() + (STEP_WAIT if self.announcing else 0.0)
         with self._steps_changed:
             while True:
                 queue = self._steps[device]
@@ -302,7 +306,9 @@ class SimulatedCell:
             )
             return
         order = [names.index(j) for j in wire.joint_names]
-        points = np.array([[p.positions[i] for i in order] for p in msg.points], dtype=float)
+        points = np.array(
+            [wire.from_wire([p.positions[i] for i in order]) for p in msg.points], dtype=float
+        )
         times = np.array(
             [float(p.time_from_start.sec) + p.time_from_start.nanosec * 1e-9 for p in msg.points]
         )
@@ -532,12 +538,14 @@ class SimulatedCell:
         stamp = self._ros.now_msg()
         positions: dict[str, float] = {}
         for wire in self.wire.devices.values():
-            for name, value in zip(wire.joint_names, self.q[wire.device], strict=True):
+            for name, value in zip(
+                wire.joint_names, wire.to_wire(self.q[wire.device]), strict=True
+            ):
                 positions[name] = float(value)
         self._joint_pub.publish(joint_state_msg(stamp, positions))
         self.joint_state_count += 1
         moving = any(m is not None for m in self._motions.values())
-        if moving or now - self._last_pose_publish >= 1.0 / POSE_RATE:
+        if moving or now - self._last_pose_publish >= 1.0 / POSE_RATE - 0.5 / self.rate:
             self._last_pose_publish = now
             for name, pub in self._pose_pubs.items():
                 if name in self.muted:

@@ -8,12 +8,12 @@ ROS 2 names do not allow (``handling-arm``): they are mapped to ``handling_arm``
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
 
 from apprentice.errors import InputError
-from apprentice.site.model import ROS2_SERVICES, Device, Site
+from apprentice.site.model import ROS2_SERVICES, Device, Ros2Tool, Site
 
 JOINT_STATES = "/joint_states"
 SCENE = "/apprentice/scene"
@@ -70,6 +70,35 @@ class DeviceWire:
     services: Mapping[str, str]
     goal_tolerance: float
     goal_time: float
+    #: action -> how it is driven (a service by default, as ``services`` names it)
+    tools: Mapping[str, Ros2Tool] = field(default_factory=dict)
+    #: wire = sign * model + offset, per joint
+    joint_offsets: tuple[float, ...] = (0.0,) * 6
+    joint_signs: tuple[float, ...] = (1.0,) * 6
+
+    def to_wire(self, q: Iterable[float]) -> list[float]:
+        """Model joint values as the device's controller takes them."""
+        return [
+            s * float(v) + o
+            for v, s, o in zip(q, self.joint_signs, self.joint_offsets, strict=True)
+        ]
+
+    def from_wire(self, q: Iterable[float]) -> list[float]:
+        """Joint values on the wire as the twin's model reads them."""
+        return [
+            (float(v) - o) * s
+            for v, s, o in zip(q, self.joint_signs, self.joint_offsets, strict=True)
+        ]
+
+    def tool_for(self, primitive: str) -> tuple[str, Ros2Tool, bool | None] | None:
+        """(action, its driver, SetBool value or None for a trigger) of a primitive."""
+        entry = PRIMITIVE_SERVICES.get(primitive)
+        if entry is not None:
+            return entry[0], self.tools[entry[0]], entry[1]
+        found = self.service_for(primitive)
+        if found is None:
+            return None
+        return primitive.lower(), Ros2Tool("service", found[0]), None
 
     def service_for(self, primitive: str) -> tuple[str, bool | None] | None:
         """(service name, SetBool value or None for Trigger) of a primitive, if it has one."""
@@ -100,6 +129,9 @@ def device_wire(device: Device) -> DeviceWire:
     if cfg is not None:
         services.update(cfg.services)
     model = model_joint_names(device)
+    tools = {a: Ros2Tool("service", name) for a, name in services.items()}
+    if cfg is not None:
+        tools.update(cfg.tools)
     return DeviceWire(
         device=device.name,
         kind=device.kind,
@@ -111,6 +143,9 @@ def device_wire(device: Device) -> DeviceWire:
         goal_tolerance=(cfg.goal_tolerance if cfg and cfg.goal_tolerance else None)
         or DEFAULT_GOAL_TOLERANCE,
         goal_time=(cfg.goal_time if cfg and cfg.goal_time else None) or DEFAULT_GOAL_TIME,
+        tools=MappingProxyType(tools),
+        joint_offsets=(cfg.joint_offsets if cfg and cfg.joint_offsets else (0.0,) * 6),
+        joint_signs=(cfg.joint_signs if cfg and cfg.joint_signs else (1.0,) * 6),
     )
 
 

@@ -26,6 +26,26 @@ def latched_qos() -> Any:
     )
 
 
+def sensor_qos() -> Any:
+    """Best effort, volatile, depth 5 (rclpy's sensor-data profile): what cameras and pose
+    trackers publish with; a best-effort subscription also hears reliable publishers."""
+    from rclpy.qos import qos_profile_sensor_data
+
+    return qos_profile_sensor_data
+
+
+def reliable_qos(depth: int = 10) -> Any:
+    """Reliable, volatile: commands (trajectories) that must not be lost."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(  # type: ignore[no-untyped-call,unused-ignore]
+        depth=depth,
+        history=HistoryPolicy.KEEP_LAST,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
 class RosNode:
     """A node and the executor thread that serves its callbacks."""
 

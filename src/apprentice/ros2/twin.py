@@ -138,6 +138,14 @@ class Ros2Twin(Twin):
         self.joint_messages = 0
         #: set by stop() (any thread): motions in flight are held, new ones refused
         self._stopped = threading.Event()
+        #: why the cell counts as dead (the watchdog's verdict), or None
+        self._dead: str | None = None
+        self._watchdog: Any = None
+        self._tools: Any = None
+        from apprentice.ros2.graph import JointSources, QosConflicts
+
+        self._qos = QosConflicts()
+        self._sources = JointSources()
 
     # -- accessors --------------------------------------------------------------------
     @property
@@ -162,8 +170,10 @@ class Ros2Twin(Twin):
         from trajectory_msgs.msg import JointTrajectory
         from visualization_msgs.msg import MarkerArray
 
+        from apprentice.ros2.graph import JointSources, QosConflicts, Watchdog
         from apprentice.ros2.kinematics import JointModel
-        from apprentice.ros2.node import RosNode, latched_qos
+        from apprentice.ros2.node import RosNode, latched_qos, reliable_qos, sensor_qos
+        from apprentice.ros2.tools import ToolDrivers
 
         self.close()
         self._wire = cell_wire(site)
@@ -178,15 +188,37 @@ class Ros2Twin(Twin):
         self._kinematic.setup(site, rng=rng)
         self._ros = RosNode(self._node_name)
         node = self._ros.node
-        node.create_subscription(JointState, JOINT_STATES, self._on_joint_state, 10)
+        self._qos, self._sources, self._dead = QosConflicts(), JointSources(), None
+        # Sensor-data QoS (best effort) for what the cell senses: it hears best-effort cameras
+        # and reliable publishers alike; trajectories go out reliable.
+        joint_qos = sensor_qos()
+        joint_qos.depth = 20
+        node.create_subscription(
+            JointState,
+            JOINT_STATES,
+            self._on_joint_state,
+            joint_qos,
+            event_callbacks=self._qos.subscription_events(JOINT_STATES),
+        )
         for name, topic in self.wire.pose_topics.items():
             node.create_subscription(
-                PoseStamped, topic, lambda msg, n=name: self._on_pose(n, msg), 10
+                PoseStamped,
+                topic,
+                lambda msg, n=name: self._on_pose(n, msg),
+                sensor_qos(),
+                event_callbacks=self._qos.subscription_events(topic),
             )
         self._trajectory_pubs = {
-            w.device: node.create_publisher(JointTrajectory, w.trajectory_topic, 10)
+            w.device: node.create_publisher(
+                JointTrajectory,
+                w.trajectory_topic,
+                reliable_qos(),
+                event_callbacks=self._qos.publisher_events(w.trajectory_topic),
+            )
             for w in self.wire.devices.values()
         }
+        self._tools = ToolDrivers(node, self.service_timeout)
+        self._watchdog = Watchdog(self._on_dead).start()
         self._step_pub = node.create_publisher(String, STEP, latched_qos())
         self._scene_pub = node.create_publisher(MarkerArray, SCENE, latched_qos())
         self._decision_pub = node.create_publisher(String, DECISION, latched_qos())
@@ -195,9 +227,22 @@ class Ros2Twin(Twin):
         self._refresh()
         self.publish_scene()
 
-    def _on_joint_state(self, msg: Any) -> None:
-        now = time.monotonic()
+    def _on_dead(self, gap: float) -> None:
         with self._changed:
+            self._dead = (
+                f"the cell went silent: no joint state on {JOINT_STATES} for {gap:.2f} s "
+                "(dead or frozen controller)"
+            )
+            self._changed.notify_all()
+
+    def _on_joint_state(self, msg: Any, info: Any = None) -> None:
+        now = time.monotonic()
+        if self._watchdog is not None:
+            self._watchdog.beat()
+        if info is not None:
+            self._sources.heard(list(msg.name), int(info.get("publication_sequence_number", 0)))
+        with self._changed:
+            self._dead = None
             for name, position in zip(msg.name, msg.position, strict=False):
                 self._joint_state[name] = (float(position), now)
             self.joint_messages += 1
@@ -266,6 +311,8 @@ class Ros2Twin(Twin):
                 missing = self._missing(since, stamp)
                 if not missing:
                     return
+                if self._dead is not None:
+                    raise SensingError(f"{self.world.site.source}: {what}: {self._dead}")
                 now = time.monotonic()
                 if now >= hard:
                     break
@@ -277,10 +324,40 @@ class Ros2Twin(Twin):
                 elif self.joint_messages - heard_from >= HEARD_WHILE_SILENT:
                     break
                 self._changed.wait(0.05)
+        if self._ros is not None:
+            missing = [self._diagnosed(topic) for topic in missing]
         shown = ", ".join(missing[:6]) + (
             f" and {len(missing) - 6} more" if len(missing) > 6 else ""
         )
         raise SensingError(f"{self.world.site.source}: {what}: nothing heard on {shown}")
+
+    def _diagnosed(self, missing: str) -> str:
+        """A silent topic with the reason the graph gives (no publisher, type, QoS)."""
+        from apprentice.ros2.graph import JOINT_STATE_TYPE, POSE_TYPE, diagnose
+
+        topic, _, rest = missing.partition(" ")
+        if topic == JOINT_STATES and not self._joint_state:
+            reason = diagnose(self._ros.node, topic, JOINT_STATE_TYPE, self._qos)
+            return f"{missing} [{reason}]" if rest else reason
+        if topic in self.wire.pose_topics.values() and not rest:
+            known = {n for n, t in self.wire.pose_topics.items() if t == topic}
+            if not known & set(self._poses):  # never heard: ask the graph why
+                return diagnose(self._ros.node, topic, POSE_TYPE, self._qos)
+        return missing
+
+    def _check_joint_sources(self) -> None:
+        """A second publisher of this cell's joints on /joint_states is named, not blamed on
+        the arm."""
+        from apprentice.ros2.graph import _endpoints, node_names
+
+        doubled = self._sources.doubled(self.wire.arm_joints)
+        if doubled:
+            nodes = node_names(_endpoints(self._ros.node, JOINT_STATES, True))
+            raise SensingError(
+                f"{self.world.site.source}: joints {', '.join(doubled[:6])} are published on "
+                f"{JOINT_STATES} by more than one node ({', '.join(nodes)}): a second robot "
+                "or driver uses the same joint names (namespace them in ros2.joint_names)"
+            )
 
     def _wait_for_cell(self) -> None:
         try:
@@ -301,6 +378,8 @@ class Ros2Twin(Twin):
         states does not mean its controllers have matched this twin's publishers (DDS
         discovers each endpoint on its own), and a trajectory sent before they match is
         dropped: the arm would stand still and the step fail as ``not_reached``."""
+        from apprentice.ros2.graph import diagnose_subscribers
+
         deadline = time.monotonic() + self.connect_timeout
         while True:
             unheard = [
@@ -309,7 +388,14 @@ class Ros2Twin(Twin):
                 if pub.get_subscription_count() == 0
             ]
             if not unheard:
+                # a few more joint states show whether two nodes publish the same joints
+                heard = self.joint_messages
+                until = time.monotonic() + 0.3
+                while self.joint_messages - heard < 10 and time.monotonic() < until:
+                    time.sleep(0.02)
+                self._check_joint_sources()
                 return
+            unheard = [diagnose_subscribers(self._ros.node, t, self._qos) for t in unheard]
             if time.monotonic() >= deadline:
                 raise SensingError(
                     f"{self.world.site.source}: no controller subscribed to "
@@ -321,7 +407,8 @@ class Ros2Twin(Twin):
     # -- sensing ---------------------------------------------------------------------------
     def _q(self, wire: DeviceWire) -> np.ndarray:
         with self._lock:
-            return np.array([self._joint_state[j][0] for j in wire.joint_names], dtype=float)
+            raw = [self._joint_state[j][0] for j in wire.joint_names]
+        return np.array(wire.from_wire(raw), dtype=float)
 
     def _refresh(self) -> None:
         """The twin's world from the latest messages; stale topics are an error."""
@@ -503,19 +590,30 @@ class Ros2Twin(Twin):
                 plan = self.plan(request)
             except PlanningError as failure:
                 return Outcome(False, failure.kind, str(failure), failure.data)
-        goal = np.array(plan.joint_trajectory[-1])
+        # on the wire: the controller's joint names, zeros and directions
+        points = [wire.to_wire(q) for q in plan.joint_trajectory]
+        goal = np.array(points[-1])
+        if self._dead is not None:
+            raise SensingError(f"{world.site.source}: {request.primitive}: {self._dead}")
+        self._check_joint_sources()
         self._announce(request)
         sent = time.monotonic()
         self._trajectory_pubs[request.device].publish(
-            trajectory_msg(plan.joint_names, plan.joint_trajectory, plan.times)
+            trajectory_msg(plan.joint_names, points, plan.times)
         )
         self.timings["on_wire"] = time.monotonic()
         deadline = sent + plan.times[-1] + wire.goal_time
         # the controller goes from where the arm is to the first point, then along the path
-        path = np.vstack([self._q(wire), np.array(plan.joint_trajectory, dtype=float)])
+        path = np.vstack([wire.to_wire(self._q(wire)), np.array(points, dtype=float)])
         error = self._wait_arrival(wire, goal, sent, deadline, path)
         if error is not None:  # hold where it is (an empty trajectory stops the controller)
             self._trajectory_pubs[request.device].publish(trajectory_msg(plan.joint_names, (), ()))
+            if error[0] == "cell_silent":  # the job stops here; `resume` goes on
+                raise SensingError(
+                    f"{world.site.source}: {request.primitive} of {request.device} "
+                    f"({request.workpiece}): {self._dead or 'the cell went silent'}; the "
+                    "step is not recorded (resume the job once the cell is back)"
+                )
             self._wait_still(wire, time.monotonic())
         arrived = time.monotonic()
         self.timings["arrived"] = arrived
@@ -526,6 +624,9 @@ class Ros2Twin(Twin):
         )
         self._refresh()
         self.timings["sensed"] = time.monotonic()
+        slipped = self._slipped(request.device)
+        if error is None and slipped is not None:
+            return slipped
         if error is not None:
             kind, worst, joint = error
             if kind == "diverged":
@@ -578,6 +679,8 @@ class Ros2Twin(Twin):
                         return "diverged", off, names[joint]
                 if self._stopped.is_set():
                     return "stopped", worst[0], worst[1]
+                if self._dead is not None:
+                    return "cell_silent", worst[0], worst[1]
                 now = time.monotonic()
                 if now >= deadline:
                     # The verdict rests on a joint state received after the deadline: a
@@ -607,31 +710,26 @@ class Ros2Twin(Twin):
                     previous = q
                 self._changed.wait(0.05)
 
-    def _client(self, name: str, kind: Any) -> Any:
-        client = self._clients.get(name)
-        if client is None:
-            client = self._ros.node.create_client(kind, name)
-            self._clients[name] = client
-        return client
+    def _slipped(self, device: str) -> Outcome | None:
+        """After a motion: a held board that did not follow the tool (the sensed scene
+        disagrees with the grasp) is dropped from the hand and the motion fails as ``slip``."""
+        world = self.world
+        held = world.holding.get(device)
+        if held is None:
+            return None
+        from apprentice.scene.at import at
 
-    def _call(self, service: str, value: bool | None) -> tuple[bool, str] | Outcome:
-        from std_srvs.srv import SetBool, Trigger
-
-        kind = SetBool if value is not None else Trigger
-        client = self._client(service, kind)
-        if not client.wait_for_service(timeout_sec=self.service_timeout):
-            return Outcome(False, "no_service", f"service {service} is not available")
-        req = kind.Request()
-        if value is not None:
-            req.data = value
-        self.timings["on_wire"] = time.monotonic()
-        future = client.call_async(req)
-        done = threading.Event()
-        future.add_done_callback(lambda _f: done.set())
-        if not done.wait(self.service_timeout) or future.result() is None:
-            return Outcome(False, "no_answer", f"service {service} did not answer")
-        resp = future.result()
-        return bool(resp.success), str(resp.message)
+        expected = world.tcp[device].compose(world.grip[device])
+        if at(world.poses[held], expected, world.site.tolerance):
+            return None
+        off = world.poses[held].distance_to(expected)
+        world.detach(device)
+        return Outcome(
+            False,
+            "slip",
+            f"{held} did not follow the tool of {device} (sensed {off:.3f} m from the grip)",
+            {"material": held, "distance": round(off, 6)},
+        )
 
     def _act(self, plan: Plan) -> Outcome:
         request = plan.request
@@ -640,22 +738,36 @@ class Ros2Twin(Twin):
         wire = self.wire.devices[device]
         primitive = request.primitive
         tolerance = world.site.tolerance_for(request.method)
-        entry = wire.service_for(primitive)
+        entry = wire.tool_for(primitive)
         if entry is None:
             return Outcome(False, "no_service", f"{primitive} has no ROS 2 service")
-        service, value = entry
+        _, tool, value = entry
         # Refuse here what must not be attempted (the world as this twin senses it).
-        if primitive == "Grasp" and world.holding.get(device) is not None:
-            return Outcome(False, "gripper_full", f"{device} already holds {world.holding[device]}")
+        material: str | None = None
+        if primitive == "Grasp":
+            if world.holding.get(device) is not None:
+                return Outcome(
+                    False, "gripper_full", f"{device} already holds {world.holding[device]}"
+                )
+            material = world.material_under(device, request.component, tolerance)
+            if material is None:
+                return Outcome(
+                    False, "nothing_to_grasp", f"no material sensed under the gripper of {device}"
+                )
         if primitive == "Release" and world.holding.get(device) is None:
             return Outcome(False, "nothing_held", f"{device} holds nothing")
         if value is None:
             refusal = world.tool_refusal(device, request.instance, primitive, tolerance)
             if refusal is not None or request.instance is None:
                 return refusal or Outcome(False, "no_instance")
+        if self._dead is not None:
+            raise SensingError(f"{world.site.source}: {primitive}: {self._dead}")
         self._announce(request)
-        answer = self._call(service, value)
+        self._tools.timings = {}
+        answer = self._tools.send(tool, value)
         done = time.monotonic()
+        if "on_wire" in self._tools.timings:
+            self.timings["on_wire"] = self._tools.timings["on_wire"]
         self.timings["arrived"] = done
         if isinstance(answer, Outcome):
             return answer
@@ -664,22 +776,33 @@ class Ros2Twin(Twin):
         self._refresh()
         self.timings["sensed"] = time.monotonic()
         if not success:
+            # the driver said no: its message explains (a "kind: text" answer names the kind)
             kind, _, text = message.partition(": ")
-            if not text:
+            if not text or not kind.isidentifier():
                 kind, text = "failed", message
-            return Outcome(False, kind.strip() or "failed", f"{service}: {text}")
+            return Outcome(False, kind, f"{tool.name}: {text}")
         if primitive == "Grasp":
-            material = message
-            if material not in {m.name for m in world.site.materials}:
-                return Outcome(
-                    False, "unknown_material", f"{service} grasped {material!r}: not a material"
-                )
+            assert material is not None
+            # success is the driver's answer; which board is held, the sensed scene (it must
+            # follow the tool on the next motion, else that motion fails as a slip)
             world.attach(device, material)
             return Outcome(True, data={"material": material})
         if primitive == "Release":
             released = world.detach(device)
-            if message.startswith("drift: "):
-                return Outcome(True, "drift", message[len("drift: ") :], {"material": released})
+            target = next((t for t, m in world.assigned.items() if m == released), None)
+            if released is not None and target is not None:
+                from apprentice.scene.at import at
+
+                goal = world.site.component(target).pose
+                pose = world.poses[released]
+                if not at(pose, goal, tolerance):  # sensed off its target after the release
+                    off = pose.distance_to(goal)
+                    return Outcome(
+                        True,
+                        "drift",
+                        f"{released} sensed {off:.3f} m from {target} after the release",
+                        {"material": released},
+                    )
             return Outcome(True, data={"material": released})
         assert request.instance is not None
         world.complete(request.instance, primitive)
@@ -735,4 +858,7 @@ class Ros2Twin(Twin):
                     publisher.wait_for_all_acked(Duration(seconds=1.0))
             self._ros.close()
             self._ros = None
-        self._clients = {}
+        if self._watchdog is not None:
+            self._watchdog.close()
+            self._watchdog = None
+        self._tools = None

@@ -58,6 +58,10 @@ def _empty_attrs() -> Mapping[str, str]:
     return MappingProxyType({})
 
 
+def _no_tools() -> Mapping[str, Ros2Tool]:
+    return MappingProxyType({})
+
+
 @dataclass(frozen=True, slots=True)
 class Component:
     """One BIM component (Table 9).
@@ -146,6 +150,27 @@ def arm_spec(model: str | None) -> ArmSpec:
 
 #: End-effector actions reachable as ROS 2 services (site-file ``cell[].ros2.services``).
 ROS2_SERVICES: tuple[str, ...] = ("vacuum", "nail", "screw", "cut", "drill")
+#: How a gripper or tool is driven (site-file ``cell[].ros2.tools.<action>``): a std_srvs
+#: service (SetBool for the vacuum, Trigger for a tool), a ros2_control GPIO command topic
+#: (std_msgs/Float64MultiArray, one value per interface) or a digital output (std_msgs/Bool).
+ROS2_TOOL_KINDS: tuple[str, ...] = ("service", "gpio", "digital_output")
+
+
+@dataclass(frozen=True, slots=True)
+class Ros2Tool:
+    """One gripper or tool trigger: ``kind`` at ``name``; a GPIO command sets interface
+    ``index`` of ``size`` (the others held at 0)."""
+
+    kind: str
+    name: str
+    index: int = 0
+    size: int = 1
+
+    def __post_init__(self) -> None:
+        if self.kind not in ROS2_TOOL_KINDS:
+            raise ValueError(f"ros2 tool kind {self.kind!r} not in {ROS2_TOOL_KINDS}")
+        if self.size < 1 or not 0 <= self.index < self.size:
+            raise ValueError("ros2 tool gpio index must be in [0, size)")
 
 
 @dataclass(frozen=True, slots=True)
@@ -164,10 +189,21 @@ class Ros2Interface:
     services: Mapping[str, str] = field(default_factory=_empty_attrs)
     goal_tolerance: float | None = None
     goal_time: float | None = None
+    #: action -> how it is driven (overrides ``services``)
+    tools: Mapping[str, Ros2Tool] = field(default_factory=_no_tools)
+    #: wire value = sign * model value + offset, per joint (a real arm's zero and direction)
+    joint_offsets: tuple[float, ...] = ()
+    joint_signs: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         if self.joint_names and len(self.joint_names) != 6:
             raise ValueError("ros2.joint_names needs 6 names (one per joint)")
+        if self.joint_offsets and len(self.joint_offsets) != 6:
+            raise ValueError("ros2.joint_offsets needs 6 values (one per joint)")
+        if self.joint_signs and (
+            len(self.joint_signs) != 6 or any(v not in (1.0, -1.0) for v in self.joint_signs)
+        ):
+            raise ValueError("ros2.joint_signs needs 6 values, each 1 or -1")
         if self.goal_tolerance is not None and self.goal_tolerance <= 0:
             raise ValueError("ros2.goal_tolerance must be > 0")
         if self.goal_time is not None and self.goal_time <= 0:

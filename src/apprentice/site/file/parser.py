@@ -8,7 +8,7 @@ on its own; references between entries are :mod:`~apprentice.site.file.checks`' 
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from types import MappingProxyType
 
 from apprentice.scene.at import DEFAULT_TOLERANCE, Tolerance
@@ -26,6 +26,7 @@ from apprentice.site.file.schema import (
     _OBSTACLE_KEYS,
     _OPERATION_FIELDS,
     _ROS2_KEYS,
+    _ROS2_TOOL_KEYS,
     _ROS_NAME,
     _SHAPE_KEYS,
     _SIMULATION_KEYS,
@@ -49,6 +50,7 @@ from apprentice.site.model import (
     Noise,
     Obstacle,
     Ros2Interface,
+    Ros2Tool,
     Simulation,
     Site,
     Units,
@@ -242,7 +244,29 @@ class _Parser(_Values):
             )
             for action, raw in mapping.items():
                 services[action] = ros_name(raw, f"{where}.services.{action}")
+        tools: dict[str, Ros2Tool] = {}
+        raw_tools = entry.get("tools")
+        if raw_tools is not None:
+            mapping = self.mapping(raw_tools, ROS2_SERVICES, component=name, field=f"{where}.tools")
+            for action, raw in mapping.items():
+                tools[action] = self.parse_ros2_tool(raw, name, f"{where}.tools.{action}", ros_name)
         joints = self.names(entry.get("joint_names"), component=name, field=f"{where}.joint_names")
+        per_joint: dict[str, tuple[float, ...]] = {}
+        for key in ("joint_offsets", "joint_signs"):
+            raw = entry.get(key)
+            if raw is None:
+                per_joint[key] = ()
+                continue
+            if not _is_list(raw):
+                self.fail(
+                    f"expected a list of 6 numbers, got {_describe(raw)}",
+                    component=name,
+                    field=f"{where}.{key}",
+                )
+            per_joint[key] = tuple(
+                self.number(v, component=name, field=f"{where}.{key}[{i}]")
+                for i, v in enumerate(raw)
+            )
         numbers: dict[str, float | None] = {}
         for key in ("goal_tolerance", "goal_time"):
             raw = entry.get(key)
@@ -256,6 +280,36 @@ class _Parser(_Values):
                 services=MappingProxyType(services),
                 goal_tolerance=numbers["goal_tolerance"],
                 goal_time=numbers["goal_time"],
+                tools=MappingProxyType(tools),
+                joint_offsets=per_joint["joint_offsets"],
+                joint_signs=per_joint["joint_signs"],
+            )
+        except ValueError as exc:
+            self.fail(str(exc), component=name, field=where)
+
+    def parse_ros2_tool(
+        self, value: object, name: str, where: str, ros_name: Callable[[object, str], str]
+    ) -> Ros2Tool:
+        entry = self.mapping(value, _ROS2_TOOL_KEYS, component=name, field=where)
+        kinds = [k for k in ("service", "gpio", "digital_output") if k in entry]
+        if len(kinds) != 1:
+            self.fail(
+                "needs exactly one of service: NAME, gpio: TOPIC, digital_output: TOPIC",
+                component=name,
+                field=where,
+            )
+        kind = kinds[0]
+        numbers = {
+            key: self.integer(entry[key], component=name, field=f"{where}.{key}")
+            for key in ("index", "size")
+            if key in entry
+        }
+        try:
+            return Ros2Tool(
+                kind,
+                ros_name(entry[kind], f"{where}.{kind}"),
+                numbers.get("index", 0),
+                numbers.get("size", 1),
             )
         except ValueError as exc:
             self.fail(str(exc), component=name, field=where)

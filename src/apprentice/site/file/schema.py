@@ -30,7 +30,17 @@ _DEVICE_KEYS = (
     "model",
     "ros2",
 )
-_ROS2_KEYS = ("trajectory_topic", "joint_names", "services", "goal_tolerance", "goal_time")
+_ROS2_KEYS = (
+    "trajectory_topic",
+    "joint_names",
+    "services",
+    "goal_tolerance",
+    "goal_time",
+    "tools",
+    "joint_offsets",
+    "joint_signs",
+)
+_ROS2_TOOL_KEYS = ("service", "gpio", "digital_output", "index", "size")
 #: a ROS 2 topic or service name: slash-separated tokens of letters, digits and "_"
 _ROS_NAME = re.compile(r"^/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")
 _COMPONENT_KEYS = (

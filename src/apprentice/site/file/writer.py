@@ -104,6 +104,17 @@ class _Writer:
             for key in ("goal_tolerance", "goal_time"):
                 if getattr(ros2, key) is not None:
                     entry[key] = getattr(ros2, key)
+            if ros2.tools:
+                entry["tools"] = {
+                    action: {
+                        tool.kind: tool.name,
+                        **({"index": tool.index, "size": tool.size} if tool.kind == "gpio" else {}),
+                    }
+                    for action, tool in ros2.tools.items()
+                }
+            for key in ("joint_offsets", "joint_signs"):
+                if getattr(ros2, key):
+                    entry[key] = list(getattr(ros2, key))
             out["ros2"] = entry
         return out
 
