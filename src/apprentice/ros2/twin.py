@@ -235,7 +235,7 @@ class Ros2Twin(Twin):
             )
             self._changed.notify_all()
 
-    def _on_joint_state(self, msg: Any, info: Any = None) -> None:
+    def _on_joint_state(self, msg: Any, info: Any) -> None:
         now = time.monotonic()
         if self._watchdog is not None:
             self._watchdog.beat()
