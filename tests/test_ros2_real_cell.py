@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from ros2_control_fake import NAMESPACES, ControlFake, joint_names, site_ros2
 
 from apprentice.jobs.run import run_site
 from apprentice.knowledge import open_kb
@@ -29,6 +28,7 @@ from apprentice.scene.at import at
 from apprentice.sequencing.events import StepRecorded
 from apprentice.sequencing.teacher import load_teacher
 from apprentice.site.file import load_site, site_from_mapping, site_to_mapping
+from ros2_control_fake import NAMESPACES, ControlFake, joint_names, site_ros2
 
 ROOT = Path(__file__).resolve().parents[1]
 SHEATHING = ROOT / "examples" / "sheathing.yaml"
