@@ -16,12 +16,18 @@ measures
   into the wait for fresh poses (re-detection from the cell) and the session's own work;
   in process: execute returns -> next decision.
 
-Median and p95 in milliseconds; the machine is shared, so expect noise.
+Then it kills (SIGKILL) a freshly started cell under a connected twin, ``--kills`` times,
+and measures kill -> the twin's watchdog verdict (dead_cell_detect_ms; goal <= 1,000 ms).
+
+Median and p95 in milliseconds; the machine is shared, so expect noise. ``--json`` prints
+``approval_to_wire_ms``, ``motion_overhead_ms`` (last joint state -> next decision, motions),
+``dead_cell_detect_ms`` (each {median, p95, n}) and the in-process baselines.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import random
@@ -150,9 +156,51 @@ def drive(twin: Any, watcher: WireWatcher | None) -> dict[str, list[float]]:
     return out
 
 
+def dead_cell_detection(kills: int) -> list[float]:
+    """kill -9 of a cell process -> the connected twin's watchdog verdict (ms), per kill."""
+    from apprentice.ros2.twin import Ros2Twin
+
+    site = load_site(SHEATHING)
+    out: list[float] = []
+    for _ in range(kills):
+        cell = subprocess.Popen(
+            [sys.executable, "-m", "apprentice.cli", "ros2", "cell", str(SHEATHING)],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        twin = Ros2Twin(connect_timeout=60.0)
+        try:
+            twin.setup(site)
+            time.sleep(0.5)
+            killed = time.monotonic()
+            cell.kill()
+            deadline = killed + 10.0
+            while twin._dead is None and time.monotonic() < deadline:
+                time.sleep(0.001)
+            if twin._dead is not None:
+                out.append((time.monotonic() - killed) * 1e3)
+        finally:
+            cell.kill()
+            cell.wait(timeout=20)
+            twin.close()
+    return out
+
+
+def stats(values: list[float]) -> dict[str, float]:
+    if not values:
+        return {"median": math.nan, "p95": math.nan, "n": 0}
+    return {
+        "median": round(statistics.median(values), 3),
+        "p95": round(percentile(values, 0.95), 3),
+        "n": len(values),
+    }
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=5, help="sheathing studies per twin")
+    parser.add_argument("--kills", type=int, default=3, help="cells killed under a twin")
+    parser.add_argument("--json", action="store_true", help="figures as one JSON object")
     args = parser.parse_args()
     require_rclpy()
     from apprentice.ros2.config import cell_wire
@@ -178,6 +226,28 @@ def main() -> int:
         cell.wait(timeout=20)
         watcher.ros.close()
 
+    dead = dead_cell_detection(args.kills)
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "runs": args.runs,
+                    "approval_to_wire_ms": stats(ros.get("wire_motion", [])),
+                    "approval_to_service_ms": stats(ros.get("wire_action", [])),
+                    "motion_overhead_ms": stats(ros.get("next_motion", [])),
+                    "dead_cell_detect_ms": stats(dead),
+                    "in_process": {
+                        "approval_to_execute_ms": stats(local.get("wire_motion", [])),
+                        "motion_overhead_ms": stats(local.get("next_motion", [])),
+                    },
+                    "steps": sorted(set(ros["steps"])),
+                    "failed_steps": sum(ros["failed"]),
+                    "goals": {"approval_to_wire_ms_median": 5.0, "dead_cell_detect_ms": 1000.0},
+                }
+            )
+        )
+        return 0
+
     def fmt(values: list[float]) -> str:
         if not values:
             return "          -"
@@ -202,6 +272,7 @@ def main() -> int:
         f"{sorted(set(local['steps']))}; failed steps: ROS 2 {sum(ros['failed']):.0f}, "
         f"in-process {sum(local['failed']):.0f}"
     )
+    print(f"{'kill -9 of the cell -> watchdog verdict':44}{fmt(dead):>22}   (n={len(dead)})")
     return 0
 
 

@@ -269,3 +269,111 @@ def test_a_cell_killed_mid_motion_stops_the_job_and_resume_finishes_it(tmp_path:
     assert run.returncode == 0, run.stderr
     assert _counts(json.loads(run.stdout)) == (29, 9, 9, 11)
     assert "never retrieved" not in run.stderr and "Destroyable" not in run.stderr, run.stderr
+
+
+def _call(node: Any, client: Any, request: Any, timeout: float = 20.0) -> Any:
+    assert client.wait_for_service(timeout_sec=timeout), client.srv_name
+    future = client.call_async(request)
+    deadline = time.monotonic() + timeout
+    while not future.done() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return future.result()
+
+
+def test_the_launch_file_brings_the_cell_through_its_lifecycle_and_probes_see_it() -> None:
+    """examples/ros2/cell.launch.py (as a plain script) starts the cell managed, configures
+    and activates it; an outside node sees /robot_description (the URDF), /diagnostics,
+    the rate parameters; deactivate silences the joint states, activate brings them back;
+    no exception text when the cell stops."""
+    _needs_rclpy()
+    from diagnostic_msgs.msg import DiagnosticArray
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+    from rcl_interfaces.srv import GetParameters
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    from apprentice.ros2.node import RosNode, latched_qos
+
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    launch = subprocess.Popen(
+        [sys.executable, str(ROOT / "examples" / "ros2" / "cell.launch.py"), str(SHEATHING)],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    probe = RosNode("probe")
+    node = probe.node
+    urdf: list[str] = []
+    diagnostics: list[Any] = []
+    joints: list[float] = []
+    node.create_subscription(
+        String, "/robot_description", lambda m: urdf.append(m.data), latched_qos()
+    )
+    node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 10)
+    node.create_subscription(JointState, "/joint_states", lambda m: joints.append(1.0), 10)
+    try:
+        get = node.create_client(GetState, "/apprentice_cell/get_state")
+        deadline = time.monotonic() + 90.0
+        state = ""
+        while state != "active" and time.monotonic() < deadline:
+            answer = _call(node, get, GetState.Request())
+            state = answer.current_state.label if answer is not None else ""
+            time.sleep(0.1)
+        assert state == "active", launch.poll()
+        while not (urdf and diagnostics) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert urdf and "<robot" in urdf[-1] and 'name="handling-arm/j1"' in urdf[-1]
+        names = {s.name for s in diagnostics[-1].status}
+        assert "apprentice_cell: handling-arm" in names
+        topics = dict(node.get_topic_names_and_types())
+        assert topics["/robot_description"] == ["std_msgs/msg/String"]
+        assert topics["/diagnostics"] == ["diagnostic_msgs/msg/DiagnosticArray"]
+        params = _call(
+            node,
+            node.create_client(GetParameters, "/apprentice_cell/get_parameters"),
+            GetParameters.Request(names=["rate", "pose_rate"]),
+        )
+        assert [v.double_value for v in params.values] == [50.0, 20.0]
+
+        change = node.create_client(ChangeState, "/apprentice_cell/change_state")
+        request = ChangeState.Request()
+        request.transition.id = Transition.TRANSITION_DEACTIVATE
+        assert _call(node, change, request).success
+        time.sleep(0.5)  # what was in flight
+        silent_from = len(joints)
+        time.sleep(1.0)
+        assert len(joints) == silent_from  # inactive: nothing published
+        request.transition.id = Transition.TRANSITION_ACTIVATE
+        assert _call(node, change, request).success
+        deadline = time.monotonic() + 10.0
+        while len(joints) < silent_from + 10 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert len(joints) >= silent_from + 10
+    finally:
+        launch.send_signal(signal.SIGTERM)
+        out, err = launch.communicate(timeout=30)
+        probe.close()
+    assert "stopped after" in out, (out, err)
+    assert "never retrieved" not in err and "Traceback" not in err, err
+
+
+def test_a_robot_description_that_disagrees_with_the_joint_mapping_is_named() -> None:
+    _needs_rclpy()
+    from apprentice.ros2.cell import SimulatedCell
+    from apprentice.ros2.twin import Ros2Twin
+
+    cell = SimulatedCell(load_site(SHEATHING), speed=20.0).start()
+    data = site_to_mapping(load_site(SHEATHING))
+    data["cell"][0]["ros2"] = {"joint_offsets": [0.0, 2.0, 0.0, 0.0, 0.0, 0.0]}
+    site = site_from_mapping(data, source="offset.yaml")
+    try:
+        with pytest.raises(SensingError, match=r"disagrees with the site's ros2 joint mapping"):
+            Ros2Twin().setup(site)
+        twin = Ros2Twin()
+        twin.setup(load_site(SHEATHING))  # the cell's own mapping: the description agrees
+        assert twin.description is not None and "handling-arm/j6" in twin.description
+        twin.close()
+    finally:
+        cell.close()

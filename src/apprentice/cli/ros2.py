@@ -21,7 +21,9 @@ def cmd_cell(args: argparse.Namespace) -> int:
         raise SystemExit("apprentice: error: --rate: joint states are published at >= 50 Hz")
     if args.speed <= 0:
         raise SystemExit("apprentice: error: --speed: must be > 0")
-    cell = SimulatedCell(site, twin=args.twin, rate=args.rate, speed=args.speed).start()
+    cell = SimulatedCell(site, twin=args.twin, rate=args.rate, speed=args.speed).start(
+        autostart=not args.managed
+    )
     wire = cell.wire
     print(
         f"apprentice ros2 cell: {site.name} ({args.twin} twin, {len(wire.devices)} devices, "
@@ -29,6 +31,12 @@ def cmd_cell(args: argparse.Namespace) -> int:
         "Ctrl-C stops",
         flush=True,
     )
+    if args.managed:
+        print(
+            "  lifecycle: unconfigured; configure and activate it through "
+            "/apprentice_cell/change_state (lifecycle_msgs/ChangeState)",
+            flush=True,
+        )
     for w in wire.devices.values():
         print(f"  {w.device}: {w.trajectory_topic}", flush=True)
 
@@ -70,6 +78,11 @@ def register(subparsers: Any) -> None:
     p.add_argument("--rate", type=float, default=50.0, help="/joint_states rate (Hz, >= 50)")
     p.add_argument(
         "--speed", type=float, default=1.0, help="trajectories run this many times real time"
+    )
+    p.add_argument(
+        "--managed",
+        action="store_true",
+        help="stay unconfigured until a lifecycle manager configures and activates the node",
     )
     p.set_defaults(func=cmd_cell)
     p = sub.add_parser(

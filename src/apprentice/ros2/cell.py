@@ -148,6 +148,10 @@ class SimulatedCell:
         self._queued: dict[str, deque[tuple[Any, float]]] = {d.name: deque() for d in site.cell}
         self._steps: dict[str, deque[Step]] = {d.name: deque() for d in site.cell}
         self._last_pose_publish = 0.0
+        self._last_diagnostics = 0.0
+        #: when each joint state went out (monotonic s), for the diagnostics' rate
+        self.published: deque[float] = deque(maxlen=200)
+        self.pose_rate = POSE_RATE
         #: workpieces whose pose topic is silent (a camera that lost sight of them)
         self.muted: set[str] = set()
         #: devices whose controller ignores every trajectory (it never reaches its goal)
@@ -161,11 +165,27 @@ class SimulatedCell:
         #: empty trajectories received (a client telling the controller to hold)
         self.holds = 0
         self.trajectories = 0
+        #: the cell's URDF (published on /robot_description at configure)
+        self.urdf = ""
+        self._description_pub: Any = None
+        self._diagnostics_pub: Any = None
         #: set once a client announced a step on /apprentice/step (only then are steps awaited)
         self.announcing = False
 
     # -- life cycle -------------------------------------------------------------------
-    def start(self) -> SimulatedCell:
+    def start(self, *, autostart: bool = True) -> SimulatedCell:
+        """Bring the node up as a lifecycle node (unconfigured); ``autostart`` configures and
+        activates it at once, else a lifecycle manager does (``/<node>/change_state``)."""
+        from apprentice.ros2.cell_node import lifecycle_node_class
+
+        self._ros = RosNode(self._node_name, threads=4, node_class=lifecycle_node_class(self))
+        if autostart:
+            self._ros.node.trigger_configure()
+            self._ros.node.trigger_activate()
+        return self
+
+    def configure(self) -> None:
+        """Publishers, subscriptions and services (the lifecycle's configure)."""
         from geometry_msgs.msg import PoseStamped
         from rclpy.callback_groups import ReentrantCallbackGroup
         from sensor_msgs.msg import JointState
@@ -173,8 +193,12 @@ class SimulatedCell:
         from std_srvs.srv import SetBool, Trigger
         from trajectory_msgs.msg import JointTrajectory
 
-        self._ros = RosNode(self._node_name, threads=4)
+        from apprentice.ros2.cell_node import declare_parameters, describe
+
+        assert self._ros is not None
         node = self._ros.node
+        declare_parameters(self)
+        describe(self)
         group = ReentrantCallbackGroup()
         self._joint_pub = node.create_publisher(JointState, JOINT_STATES, 10)
         self._pose_pubs = {
@@ -216,9 +240,23 @@ class SimulatedCell:
                         callback_group=group,
                     )
                 )
+
+    def activate(self) -> None:
+        """Start publishing and following trajectories (the lifecycle's activate)."""
+        from apprentice.ros2.cell_node import read_parameters
+
+        read_parameters(self)
+        self._stop.clear()
         self._thread = threading.Thread(target=self._loop, name="cell-loop", daemon=True)
         self._thread.start()
-        return self
+
+    def deactivate(self) -> None:
+        """Stop publishing (the lifecycle's deactivate): the cell is silent, as a stopped
+        controller manager is."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
 
     def close(self) -> None:
         self._stop.set()
@@ -545,7 +583,8 @@ class SimulatedCell:
         self._joint_pub.publish(joint_state_msg(stamp, positions))
         self.joint_state_count += 1
         moving = any(m is not None for m in self._motions.values())
-        if moving or now - self._last_pose_publish >= 1.0 / POSE_RATE - 0.5 / self.rate:
+        self.published.append(now)
+        if moving or now - self._last_pose_publish >= 1.0 / self.pose_rate - 0.5 / self.rate:
             self._last_pose_publish = now
             for name, pub in self._pose_pubs.items():
                 if name in self.muted:
@@ -562,6 +601,11 @@ class SimulatedCell:
                 try:
                     if not self.frozen.is_set():
                         self._publish(now)
+                        if now - self._last_diagnostics >= 1.0:
+                            from apprentice.ros2.cell_node import publish_diagnostics
+
+                            self._last_diagnostics = now
+                            publish_diagnostics(self, now)
                 except Exception:  # the context went down under us: closing
                     if self._ros is None or not self._ros.context.ok():
                         return

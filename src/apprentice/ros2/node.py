@@ -49,13 +49,17 @@ def reliable_qos(depth: int = 10) -> Any:
 class RosNode:
     """A node and the executor thread that serves its callbacks."""
 
-    def __init__(self, name: str, *, threads: int = 2) -> None:
+    def __init__(self, name: str, *, threads: int = 2, node_class: Any = None) -> None:
+        """``node_class``: a Node subclass to build (e.g. a lifecycle node), else a Node."""
         rclpy = require_rclpy()
         from rclpy.executors import MultiThreadedExecutor
 
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
-        self.node = rclpy.create_node(name, context=self.context)
+        if node_class is not None:
+            self.node = node_class(name, context=self.context)
+        else:
+            self.node = rclpy.create_node(name, context=self.context)
         self.executor = MultiThreadedExecutor(num_threads=threads, context=self.context)
         self.executor.add_node(self.node)
         self._closing = False

@@ -38,6 +38,7 @@ import numpy as np
 from apprentice.errors import PlanningError, UnknownNameError
 from apprentice.primitives.registry import Registry, default_registry
 from apprentice.ros2 import SensingError, require_rclpy
+from apprentice.ros2.acting import Acting
 from apprentice.ros2.config import (
     DECISION,
     JOINT_STATES,
@@ -47,6 +48,7 @@ from apprentice.ros2.config import (
     DeviceWire,
     cell_wire,
 )
+from apprentice.ros2.connect import Connecting
 from apprentice.site.model import Site
 from apprentice.twin.base import MotionRequest, Outcome, Plan, SceneView, Twin
 from apprentice.twin.kinematic import TOOL_SPEED, KinematicTwin
@@ -88,7 +90,7 @@ def _off_path(q: np.ndarray, path: np.ndarray) -> tuple[float, int]:
     return float(worst[best]), int(np.argmax(residual[best]))
 
 
-class Ros2Twin(Twin):
+class Ros2Twin(Connecting, Acting, Twin):
     """The ROS 2 backend (``make_twin("ros2")``)."""
 
     name = "ros2"
@@ -224,6 +226,7 @@ class Ros2Twin(Twin):
         self._decision_pub = node.create_publisher(String, DECISION, latched_qos())
         self._wait_for_cell()
         self._wait_for_controllers()
+        self._check_description()
         self._refresh()
         self.publish_scene()
 
@@ -330,79 +333,6 @@ class Ros2Twin(Twin):
             f" and {len(missing) - 6} more" if len(missing) > 6 else ""
         )
         raise SensingError(f"{self.world.site.source}: {what}: nothing heard on {shown}")
-
-    def _diagnosed(self, missing: str) -> str:
-        """A silent topic with the reason the graph gives (no publisher, type, QoS)."""
-        from apprentice.ros2.graph import JOINT_STATE_TYPE, POSE_TYPE, diagnose
-
-        topic, _, rest = missing.partition(" ")
-        if topic == JOINT_STATES and not self._joint_state:
-            reason = diagnose(self._ros.node, topic, JOINT_STATE_TYPE, self._qos)
-            return f"{missing} [{reason}]" if rest else reason
-        if topic in self.wire.pose_topics.values() and not rest:
-            known = {n for n, t in self.wire.pose_topics.items() if t == topic}
-            if not known & set(self._poses):  # never heard: ask the graph why
-                return diagnose(self._ros.node, topic, POSE_TYPE, self._qos)
-        return missing
-
-    def _check_joint_sources(self) -> None:
-        """A second publisher of this cell's joints on /joint_states is named, not blamed on
-        the arm."""
-        from apprentice.ros2.graph import _endpoints, node_names
-
-        doubled = self._sources.doubled(self.wire.arm_joints)
-        if doubled:
-            nodes = node_names(_endpoints(self._ros.node, JOINT_STATES, True))
-            raise SensingError(
-                f"{self.world.site.source}: joints {', '.join(doubled[:6])} are published on "
-                f"{JOINT_STATES} by more than one node ({', '.join(nodes)}): a second robot "
-                "or driver uses the same joint names (namespace them in ros2.joint_names)"
-            )
-
-    def _wait_for_cell(self) -> None:
-        try:
-            self._wait_fresh(
-                -0.5,
-                self.connect_timeout,
-                f"no cell answered within {self.connect_timeout:g} s",
-                patient=False,
-            )
-        except SensingError as exc:
-            raise SensingError(
-                f"{exc} (is a cell running? e.g. `apprentice ros2 cell {self.world.site.source}`; "
-                "same ROS_DOMAIN_ID?)"
-            ) from None
-
-    def _wait_for_controllers(self) -> None:
-        """Until every arm's trajectory topic has a subscriber. Hearing the cell's joint
-        states does not mean its controllers have matched this twin's publishers (DDS
-        discovers each endpoint on its own), and a trajectory sent before they match is
-        dropped: the arm would stand still and the step fail as ``not_reached``."""
-        from apprentice.ros2.graph import diagnose_subscribers
-
-        deadline = time.monotonic() + self.connect_timeout
-        while True:
-            unheard = [
-                self.wire.devices[device].trajectory_topic
-                for device, pub in self._trajectory_pubs.items()
-                if pub.get_subscription_count() == 0
-            ]
-            if not unheard:
-                # a few more joint states show whether two nodes publish the same joints
-                heard = self.joint_messages
-                until = time.monotonic() + 0.3
-                while self.joint_messages - heard < 10 and time.monotonic() < until:
-                    time.sleep(0.02)
-                self._check_joint_sources()
-                return
-            unheard = [diagnose_subscribers(self._ros.node, t, self._qos) for t in unheard]
-            if time.monotonic() >= deadline:
-                raise SensingError(
-                    f"{self.world.site.source}: no controller subscribed to "
-                    f"{', '.join(unheard)} within {self.connect_timeout:g} s (is the "
-                    "joint_trajectory_controller running, on that topic?)"
-                )
-            time.sleep(0.02)
 
     # -- sensing ---------------------------------------------------------------------------
     def _q(self, wire: DeviceWire) -> np.ndarray:
@@ -709,104 +639,6 @@ class Ros2Twin(Twin):
                         return
                     previous = q
                 self._changed.wait(0.05)
-
-    def _slipped(self, device: str) -> Outcome | None:
-        """After a motion: a held board that did not follow the tool (the sensed scene
-        disagrees with the grasp) is dropped from the hand and the motion fails as ``slip``."""
-        world = self.world
-        held = world.holding.get(device)
-        if held is None:
-            return None
-        from apprentice.scene.at import at
-
-        expected = world.tcp[device].compose(world.grip[device])
-        if at(world.poses[held], expected, world.site.tolerance):
-            return None
-        off = world.poses[held].distance_to(expected)
-        world.detach(device)
-        return Outcome(
-            False,
-            "slip",
-            f"{held} did not follow the tool of {device} (sensed {off:.3f} m from the grip)",
-            {"material": held, "distance": round(off, 6)},
-        )
-
-    def _act(self, plan: Plan) -> Outcome:
-        request = plan.request
-        device = request.device
-        world = self.world
-        wire = self.wire.devices[device]
-        primitive = request.primitive
-        tolerance = world.site.tolerance_for(request.method)
-        entry = wire.tool_for(primitive)
-        if entry is None:
-            return Outcome(False, "no_service", f"{primitive} has no ROS 2 service")
-        _, tool, value = entry
-        # Refuse here what must not be attempted (the world as this twin senses it).
-        material: str | None = None
-        if primitive == "Grasp":
-            if world.holding.get(device) is not None:
-                return Outcome(
-                    False, "gripper_full", f"{device} already holds {world.holding[device]}"
-                )
-            material = world.material_under(device, request.component, tolerance)
-            if material is None:
-                return Outcome(
-                    False, "nothing_to_grasp", f"no material sensed under the gripper of {device}"
-                )
-        if primitive == "Release" and world.holding.get(device) is None:
-            return Outcome(False, "nothing_held", f"{device} holds nothing")
-        if value is None:
-            refusal = world.tool_refusal(device, request.instance, primitive, tolerance)
-            if refusal is not None or request.instance is None:
-                return refusal or Outcome(False, "no_instance")
-        if self._dead is not None:
-            raise SensingError(f"{world.site.source}: {primitive}: {self._dead}")
-        self._announce(request)
-        self._tools.timings = {}
-        answer = self._tools.send(tool, value)
-        done = time.monotonic()
-        if "on_wire" in self._tools.timings:
-            self.timings["on_wire"] = self._tools.timings["on_wire"]
-        self.timings["arrived"] = done
-        if isinstance(answer, Outcome):
-            return answer
-        success, message = answer
-        self._wait_fresh(done, self.stale_after, f"re-detection after {primitive}")
-        self._refresh()
-        self.timings["sensed"] = time.monotonic()
-        if not success:
-            # the driver said no: its message explains (a "kind: text" answer names the kind)
-            kind, _, text = message.partition(": ")
-            if not text or not kind.isidentifier():
-                kind, text = "failed", message
-            return Outcome(False, kind, f"{tool.name}: {text}")
-        if primitive == "Grasp":
-            assert material is not None
-            # success is the driver's answer; which board is held, the sensed scene (it must
-            # follow the tool on the next motion, else that motion fails as a slip)
-            world.attach(device, material)
-            return Outcome(True, data={"material": material})
-        if primitive == "Release":
-            released = world.detach(device)
-            target = next((t for t, m in world.assigned.items() if m == released), None)
-            if released is not None and target is not None:
-                from apprentice.scene.at import at
-
-                goal = world.site.component(target).pose
-                pose = world.poses[released]
-                if not at(pose, goal, tolerance):  # sensed off its target after the release
-                    off = pose.distance_to(goal)
-                    return Outcome(
-                        True,
-                        "drift",
-                        f"{released} sensed {off:.3f} m from {target} after the release",
-                        {"material": released},
-                    )
-            return Outcome(True, data={"material": released})
-        assert request.instance is not None
-        world.complete(request.instance, primitive)
-        return Outcome(True, data={"instance": request.instance})
 
     # -- the pending decision ------------------------------------------------------------------
     def session_observer(self, event: object) -> None:
