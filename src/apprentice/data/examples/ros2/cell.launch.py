@@ -28,8 +28,8 @@ def bring_up(node: str = "/apprentice_cell", timeout: float = 60.0) -> None:
     """Configure, then activate, the cell's lifecycle node."""
     import rclpy
     from lifecycle_msgs.msg import Transition
-    from rclpy.executors import SingleThreadedExecutor
     from lifecycle_msgs.srv import ChangeState, GetState
+    from rclpy.executors import SingleThreadedExecutor
 
     context = rclpy.Context()
     rclpy.init(context=context)
