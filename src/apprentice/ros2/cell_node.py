@@ -7,12 +7,12 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from apprentice.ros2.node import latched_qos
 
-if TYPE_CHECKING:
-    from apprentice.ros2.cell import SimulatedCell
+#: a :class:`~apprentice.ros2.cell.SimulatedCell` (not imported: cell.py imports this module)
+SimulatedCell = Any
 
 ROBOT_DESCRIPTION = "/robot_description"
 DIAGNOSTICS = "/diagnostics"
