@@ -23,6 +23,7 @@ class Connecting:
     _trajectory_pubs: dict[str, Any]
     joint_messages: int
     _joints: Any
+    _description_sub: Any = None
     #: the cell's robot description (URDF) when it publishes one
     description: str | None = None
     connect_timeout: float
@@ -127,17 +128,15 @@ class Connecting:
             got.append(msg.data)
             heard.set()
 
-        subscription = node.create_subscription(
+        # kept until the node closes: destroying it while the executor spins races rclpy
+        self._description_sub = node.create_subscription(
             String, ROBOT_DESCRIPTION, on_description, latched_qos()
         )
-        try:
-            if not heard.wait(timeout):
-                raise SensingError(
-                    f"{self.world.site.source}: {ROBOT_DESCRIPTION} is published but nothing "
-                    f"came within {timeout:g} s"
-                )
-        finally:
-            node.destroy_subscription(subscription)
+        if not heard.wait(timeout):
+            raise SensingError(
+                f"{self.world.site.source}: {ROBOT_DESCRIPTION} is published but nothing "
+                f"came within {timeout:g} s"
+            )
         joints = self._joints
         homes = {d: joints.home(d) for d in joints.cell.devices}
         problems = check_description(got[-1], self.wire, joints.cell, homes)

@@ -91,5 +91,28 @@ class RosNode:
         if self._thread.is_alive():
             self.context.try_shutdown()
             self._thread.join(timeout=3.0)
+        self._settle_tasks()
         self.node.destroy_node()
         self.context.try_shutdown()
+
+    def _settle_tasks(self) -> None:
+        """Let callbacks in flight at shutdown finish, and take their outcome.
+
+        rclpy's Executor.shutdown does not wait for the callbacks it already handed to its
+        thread pool (Jazzy: it tests ``_is_shutdown`` just after setting it); one that then
+        touches the destroyed guard condition fails with "cannot use Destroyable because
+        destruction was requested", and the task printed "The following exception was never
+        retrieved" at exit. Callbacks running at shutdown have nothing left to do.
+        """
+        pool = getattr(self.executor, "_executor", None)
+        if pool is not None:
+            pool.shutdown(wait=True)
+        lock = getattr(self.executor, "_tasks_lock", None)
+        tasks = list(getattr(self.executor, "_tasks", ()))
+        if lock is not None:
+            with lock:
+                tasks = list(getattr(self.executor, "_tasks", ()))
+        for entry in tasks:
+            task = entry[0] if isinstance(entry, tuple) else entry
+            if task.done():
+                task.exception()  # retrieved: nothing is printed when it is collected
