@@ -227,13 +227,13 @@ def test_a_cell_killed_mid_motion_stops_the_job_and_resume_finishes_it(tmp_path:
         10,
     )
     journal = tmp_path / "job.journal"
-    first = cell(0.5)  # motions last seconds: any one seen is under way
+    first = cell(1.0)  # real time: a motion lasts seconds, any one seen is under way
     try:
         job = subprocess.Popen(
             [
                 *apprentice,
                 *("simulate", str(SHEATHING), "--teacher", str(TEACHER), "--twin", "ros2"),
-                *("--json", "--journal", str(journal)),
+                *("--json", "--journal", str(journal), "--log", str(tmp_path / "steps.jsonl")),
             ],
             env=env,
             stdout=subprocess.PIPE,
@@ -250,6 +250,7 @@ def test_a_cell_killed_mid_motion_stops_the_job_and_resume_finishes_it(tmp_path:
         assert job.returncode == 1, err
         assert "the cell went silent: no joint state on /joint_states" in err, err
         assert "step is not recorded" in err
+        assert "never retrieved" not in err and "Destroyable" not in err, err
     finally:
         first.kill()
         first.communicate(timeout=20)
@@ -267,7 +268,11 @@ def test_a_cell_killed_mid_motion_stops_the_job_and_resume_finishes_it(tmp_path:
         second.communicate(timeout=20)
         watcher.close()
     assert run.returncode == 0, run.stderr
-    assert _counts(json.loads(run.stdout)) == (29, 9, 9, 11)
+    lines = [json.loads(line) for line in (tmp_path / "steps.jsonl").read_text().splitlines()]
+    failed = [
+        (x["primitive"], x.get("outcome"), x.get("message")) for x in lines if not x["success"]
+    ]
+    assert _counts(json.loads(run.stdout)) == (29, 9, 9, 11), failed
     assert "never retrieved" not in run.stderr and "Destroyable" not in run.stderr, run.stderr
 
 
