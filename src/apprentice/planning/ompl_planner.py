@@ -43,6 +43,7 @@ from apprentice.errors import PlanningError
 from apprentice.planning.alternatives import Alternatives, max_deviation
 from apprentice.planning.carry import CarryMoves
 from apprentice.planning.checking import CollisionChecker, HeldPart
+from apprentice.planning.dynamics import Dynamics
 from apprentice.planning.ik import IKSolver
 from apprentice.planning.ompl_search import PLANNERS, ompl_path
 from apprentice.planning.planner_core import MotionPlan, PlannerConfig
@@ -87,6 +88,7 @@ class MotionPlanner(CarryMoves, ToolMoves, Alternatives):
             edge_fraction=self.config.edge_fraction,
         )
         self.solvers = {name: IKSolver(cell.model, d) for name, d in cell.devices.items()}
+        self.dynamics = Dynamics(cell)
 
     # -- public API ------------------------------------------------------------------
     def prepare(

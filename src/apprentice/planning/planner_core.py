@@ -28,6 +28,8 @@ from apprentice.cell.model import (
 )
 from apprentice.errors import PlanningError
 from apprentice.planning.checking import CollisionChecker
+from apprentice.planning.dynamics import Dynamics
+from apprentice.planning.executed import limit_ratios, parameterise
 from apprentice.planning.ik import IKSolver
 from apprentice.planning.ompl_search import ompl_path
 from apprentice.planning.timing import densify, time_parameterise, topp
@@ -70,6 +72,9 @@ class PlannerConfig:
     speed_scale: float = 0.6
     #: fraction of the joint acceleration limits used by the time parameterisation (TOPP)
     accel_scale: float = 1.0
+    #: fraction of the motors' torque limits the timing may use (the rest is the servo's
+    #: feedback headroom)
+    torque_scale: float = 0.8
     ramp: float = 0.3
     #: plans closer than this (max joint deviation, rad) to a rejected one are discarded
     min_deviation: float = 0.2
@@ -126,6 +131,7 @@ class PlannerCore:
     config: PlannerConfig
     checker: CollisionChecker
     solvers: dict[str, IKSolver]
+    dynamics: Dynamics
     #: the state-check budget of this plan's OMPL queries (0: ``config.max_checks``)
     _max_checks: int
 
@@ -269,6 +275,31 @@ class PlannerCore:
             },
         )
 
+    def _time(
+        self, device: DeviceModel, dense: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+        """TOPP-RA on the executed curve, torques with the held board (see ``executed``)."""
+        cfg = self.config
+        dynamics = self.dynamics
+        dynamics.set_payload(device, self.checker.held_part)
+        velocity = device.speed * cfg.speed_scale
+        acceleration = device.accel * cfg.accel_scale
+        torque = device.torque * cfg.torque_scale
+
+        def torques(q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+            return dynamics.torques(device, q, v, a)
+
+        samples, times = parameterise(dense, velocity, acceleration, torques, torque)
+        ratios = limit_ratios(samples, times, velocity, acceleration, torques, torque)
+        return (
+            samples,
+            times,
+            {
+                "payload_kg": round(dynamics.payload, 2),
+                "limit_ratios": {k: round(v, 4) for k, v in ratios.items()},
+            },
+        )
+
     def _finish(
         self,
         device: DeviceModel,
@@ -284,7 +315,10 @@ class PlannerCore:
     ) -> MotionPlan:
         cfg = self.config
         dense = densify(path, cfg.waypoint_spacing)
-        if len(device.accel):
+        timing: dict[str, Any] = {}
+        if len(device.accel) and len(device.torque) and len(dense) > 1:
+            dense, times, timing = self._time(device, dense)
+        elif len(device.accel):
             times = topp(dense, device.speed * cfg.speed_scale, device.accel * cfg.accel_scale)
         else:
             times = time_parameterise(dense, device.speed * cfg.speed_scale, cfg.ramp)
@@ -299,6 +333,7 @@ class PlannerCore:
             pos, rot = frames[-1]
             tool.append(matrix_pose(pos, rot, poses[-1] if poses else reference))
         data: dict[str, Any] = {"skipped": [list(f) for f in failures]} if failures else {}
+        data.update(timing)
         held = self.checker.held_part
         if held is not None:
             # the board's tilt and centre height from the same TCP frames (what

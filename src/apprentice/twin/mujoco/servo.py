@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 
 from apprentice.cell.model import GRAVITY, SERVO_BANDWIDTH, DeviceModel
+from apprentice.planning.executed import hermite_reference
 from apprentice.twin.base import Outcome, Plan
 from apprentice.twin.mujoco.state import MujocoState
 
@@ -36,33 +37,6 @@ REST_MAX = 2.5
 #: start or the end of its motion (soft contacts sink a fraction of a millimetre).
 RESTING_DEPTH = 0.002
 RESTING_RADIUS = 0.05
-
-
-def hermite_reference(
-    path: np.ndarray, times: np.ndarray, grid: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Servo reference on ``grid``: a C1 cubic Hermite through the timed waypoints.
-
-    Waypoint velocities are finite differences (zero at both ends), so position,
-    velocity and acceleration feed-forward agree with each other.
-    """
-    if len(path) < 2 or len(grid) == 0 or float(times[-1]) <= 0.0:
-        rest = np.repeat(path[-1:], len(grid), axis=0)
-        return rest, np.zeros_like(rest), np.zeros_like(rest)
-    slopes = np.gradient(path, times, axis=0) if len(path) > 2 else np.zeros_like(path)
-    slopes[0] = slopes[-1] = 0.0
-    t = np.clip(grid, times[0], times[-1])
-    k = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
-    h = (times[k + 1] - times[k])[:, None]
-    u = ((t - times[k])[:, None]) / h
-    p0, p1, m0, m1 = path[k], path[k + 1], slopes[k] * h, slopes[k + 1] * h
-    u2, u3 = u * u, u * u * u
-    pos = (2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * m0 + (-2 * u3 + 3 * u2) * p1
-    pos += (u3 - u2) * m1
-    vel = ((6 * u2 - 6 * u) * p0 + (3 * u2 - 4 * u + 1) * m0 + (-6 * u2 + 6 * u) * p1) / h
-    vel += (3 * u2 - 2 * u) * m1 / h
-    acc = ((12 * u - 6) * p0 + (6 * u - 4) * m0 + (-12 * u + 6) * p1 + (6 * u - 2) * m1) / (h * h)
-    return pos, vel, acc
 
 
 @dataclass(frozen=True, slots=True)
