@@ -185,18 +185,23 @@ class MotionPlanner(CarryMoves, ToolMoves, Alternatives):
                 if rejected and not all(self.differs(path, r) for r in rejected):
                     failures.append((label, "too_close"))
                     continue
-                return self._finish(
-                    device,
-                    path,
-                    start_pose,
-                    poses,
-                    "cartesian",
-                    label,
-                    seed,
-                    started,
-                    checks0,
-                    failures,
-                )
+                try:
+                    return self._finish(
+                        device,
+                        path,
+                        start_pose,
+                        poses,
+                        "cartesian",
+                        label,
+                        seed,
+                        started,
+                        checks0,
+                        failures,
+                    )
+                except PlanningError as error:  # its executed curve is not free
+                    last_error = error
+                    failures.append((label, error.kind))
+                    continue
             # no level route is free (another arm parked in the board's sweep, say): plan
             # in joint space under the height limit only, and say so in the plan
             self.checker.limit_transport(math.inf, self.checker.height_limit)
@@ -239,19 +244,24 @@ class MotionPlanner(CarryMoves, ToolMoves, Alternatives):
             if rejected and not all(self.differs(path, r) for r in rejected):
                 failures.append((candidate.label, "too_close"))
                 continue
-            return self._finish(
-                device,
-                path,
-                start_pose,
-                poses,
-                candidate.planner,
-                branches[candidate.branch].branch
-                + (f"+via{candidate.via}" if candidate.via else ""),
-                seed,
-                started,
-                checks0,
-                failures,
-            )
+            try:
+                return self._finish(
+                    device,
+                    path,
+                    start_pose,
+                    poses,
+                    candidate.planner,
+                    branches[candidate.branch].branch
+                    + (f"+via{candidate.via}" if candidate.via else ""),
+                    seed,
+                    started,
+                    checks0,
+                    failures,
+                )
+            except PlanningError as error:  # its executed curve is not free
+                last_error = error
+                failures.append((candidate.label, error.kind))
+                continue
         if carrying and self.checker.height_limit != math.inf:
             # The last resort, an unconstrained carry marked "level": false in the plan:
             # the cell leaves no carry under the height limit either (the sheathing cell's

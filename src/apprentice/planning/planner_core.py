@@ -289,7 +289,22 @@ class PlannerCore:
         def torques(q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
             return dynamics.torques(device, q, v, a)
 
-        samples, times = parameterise(dense, velocity, acceleration, torques, torque)
+        # the servo follows a spline through the path, not its straight pieces: the
+        # executed samples are checked as the path was (the held board included); where
+        # the spline cuts a corner into something, it is fitted to a denser path
+        for spacing in (0.0, 0.01, 0.0025):
+            fitted = dense if spacing == 0.0 else densify(dense, spacing)
+            samples, times = parameterise(fitted, velocity, acceleration, torques, torque)
+            blocked = self._executed_blocked(samples)
+            if blocked < 0:
+                break
+        else:
+            raise PlanningError(
+                "collision",
+                f"{device.name}: the executed trajectory comes into collision at sample "
+                f"{blocked} of {len(samples)}",
+                {"device": device.name, "sample": blocked, "stage": "executed"},
+            )
         ratios = limit_ratios(samples, times, velocity, acceleration, torques, torque)
         return (
             samples,
@@ -299,6 +314,14 @@ class PlannerCore:
                 "limit_ratios": {k: round(v, 4) for k, v in ratios.items()},
             },
         )
+
+    def _executed_blocked(self, samples: np.ndarray) -> int:
+        """The first executed sample whose motion from the one before is not free, or -1."""
+        checker, resolution = self.checker, self.config.resolution
+        for k in range(1, len(samples)):
+            if checker.motion_valid(samples[k - 1], samples[k], resolution) >= 0:
+                return k
+        return -1
 
     def _finish(
         self,

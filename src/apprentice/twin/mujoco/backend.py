@@ -124,6 +124,9 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
         self._held = {}
         self._hold = {}
         self.executions = []
+        #: plans that failed in execution (unplanned contact, deviation), by request and
+        #: start configuration: a retry of the same step must differ from them
+        self._failed: dict[str, list[np.ndarray]] = {}
         for device in site.cell:  # everyone parked first, then to their homes
             dm = self._cell.devices[device.name]
             park = self._park(dm)
@@ -215,9 +218,7 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
             )
         planner = self.planner
         points: list[tuple[float, float, float]] = [start_pose.position]
-        key = f"{primitive}|{name}|{request.component}|{request.instance}|" + ",".join(
-            f"{v:.4f}" for v in q
-        )
+        key = self._request_key(request, q)
         if primitive == "Reach":
             self._reach_check(request, (start_pose, *request.poses))
             poses = tuple(request.poses)
@@ -239,6 +240,28 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
                 for p in rejected
                 if p.joint_names == dm.joint_names and p.joint_trajectory
             ]
+            failed = self._failed.get(key, [])
+            if failed and not earlier:
+                # a retry after an unplanned contact: another route, not the same one
+                try:
+                    motion = planner.plan_poses(
+                        name,
+                        q,
+                        poses,
+                        start_pose=start_pose,
+                        rejected=failed,
+                        key=key + f"|retry{len(failed)}",
+                        lift=world.site.device(name).withdraw_distance
+                        if self._held_part(name) is not None
+                        else 0.0,
+                    )
+                except PlanningError as error:
+                    raise PlanningError(
+                        error.kind,
+                        f"{error} (after {len(failed)} failed execution(s) of this step)",
+                        {**error.data, "failed_executions": len(failed)},
+                    ) from error
+                return self._as_plan(request, motion, alternative, failed=len(failed))
             held = self._held_part(name)
             motion = planner.plan_poses(
                 name,
@@ -272,6 +295,23 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
                 0,
                 0.0,
             )
+        return self._as_plan(request, motion, alternative)
+
+    @staticmethod
+    def _request_key(request: MotionRequest, q: Sequence[float]) -> str:
+        return f"{request.primitive}|{request.device}|{request.component}|{request.instance}|" + (
+            ",".join(f"{v:.4f}" for v in q)
+        )
+
+    def _as_plan(
+        self,
+        request: MotionRequest,
+        motion: MotionPlan,
+        alternative: int,
+        *,
+        failed: int = 0,
+    ) -> Plan:
+        extra: dict[str, Any] = {"retry_after_failures": failed} if failed else {}
         return Plan(
             request,
             motion.tool_path,
@@ -286,6 +326,7 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
                 "collision_checks": motion.checks,
                 "planning_time": round(motion.planning_time, 6),
                 **motion.data,
+                **extra,
             },
         )
 
@@ -315,6 +356,9 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
                     return Outcome(False, error.kind, str(error), error.data)
             log, failed = self._simulate(plan)
             if failed is not None:
+                if plan.joint_trajectory and failed.kind in ("collision", "tracking"):
+                    key = self._request_key(request, plan.joint_trajectory[0])
+                    self._failed.setdefault(key, []).append(np.array(plan.joint_trajectory))
                 return failed
             reference = plan.tool_path[-1]
             world.move_tcp(device, self._sensed_tcp(self.cell.devices[device], reference))
