@@ -298,7 +298,7 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
         return self._as_plan(request, motion, alternative)
 
     @staticmethod
-    def _request_key(request: MotionRequest, q: Sequence[float]) -> str:
+    def _request_key(request: MotionRequest, q: Sequence[float] | np.ndarray) -> str:
         return f"{request.primitive}|{request.device}|{request.component}|{request.instance}|" + (
             ",".join(f"{v:.4f}" for v in q)
         )
