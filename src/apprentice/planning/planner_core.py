@@ -371,6 +371,12 @@ class PlannerCore:
             data["max_tilt"] = round(max(t for t, _ in tilts), 5)
             data["max_load_height"] = round(max(z for _, z in tilts), 4)
             data["level"] = bool(data["max_tilt"] <= self.checker.tilt_limit_used)
+            data["carry"] = {
+                "material": held.material,
+                "tilt_deg": round(math.degrees(data["max_tilt"]), 1),
+                "height": round(data["max_load_height"], 3),
+                "level": data["level"],
+            }
         return MotionPlan(
             device=device.name,
             joint_names=device.joint_names,

@@ -122,9 +122,20 @@ class MotionExecution(BottomLayer):
             instance=choice.request.instance,
             method=choice.request.method,
             parameters=self._request_parameters(choice.request),
-            refusal=self.budget.halted,
+            refusal=self.budget.halted or self._not_level(plan),
         )
         self.bus.emit(PlanProposed(self._pending, plan))
+
+    @staticmethod
+    def _not_level(plan: Plan) -> str | None:
+        """A carry that cannot stay level is offered as such, to a person, never silently."""
+        carry = plan.data.get("carry")
+        if not isinstance(carry, dict) or carry.get("level", True):
+            return None
+        return (
+            f"carries {plan.request.workpiece} tilted {float(carry['tilt_deg']):.0f}°, "
+            f"{float(carry['height']):.1f} m high: no level carry was found, a person decides"
+        )
 
     def _execute_choice(self, *, by: str) -> None:
         choice = self._choice
@@ -152,6 +163,9 @@ class MotionExecution(BottomLayer):
             if missing is not None:
                 outcome = Outcome(False, "effect_not_sensed", missing, outcome.data)
         parameters = self._request_parameters(choice.request)
+        carry = pending.plan.data.get("carry")
+        if isinstance(carry, dict):
+            parameters["carry"] = dict(carry)
         if by != choice.by:
             parameters["plan_approved_by"] = by
         self._record(

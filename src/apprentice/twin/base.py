@@ -73,6 +73,8 @@ class Plan:
             "waypoints": len(self.tool_path),
             "duration": self.times[-1] if self.times else 0.0,
             "joints": len(self.joint_names),
+            # a carried board's largest tilt and height along the plan (MuJoCo plans)
+            "carry": dict(self.data["carry"]) if "carry" in self.data else None,
         }
 
 

@@ -398,7 +398,9 @@ function planWords(plan) {
   if (!plan) return "";
   const dur = plan.duration ? `${plan.duration.toFixed(1)} s` : "";
   const alt = plan.alternative ? `alternative ${plan.alternative}, ` : "";
-  return `${alt}${dur} on ${plan.device}`;
+  const c = plan.carry;
+  const carry = c ? ` · carries ${c.material} ${c.level ? "level" : `tilted ${Math.round(c.tilt_deg)}° (not level)`}, ${c.height.toFixed(1)} m high` : "";
+  return `${alt}${dur} on ${plan.device}${carry}`;
 }
 
 function setHold(button, irreversible) {
