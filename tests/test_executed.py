@@ -178,3 +178,39 @@ def test_a_carry_that_cannot_stay_level_is_put_to_a_person() -> None:
     level = Plan(request, (Pose(),), data={"carry": {**tilted, "level": True}})
     assert MotionExecution._not_level(level) is None
     assert plan.summary()["carry"] == tilted
+
+
+def test_lost_suction_mid_carry_drops_the_board_and_the_next_sda_shows_it(
+    inputs: tuple[Any, ...],
+) -> None:
+    from apprentice.errors import InputError
+    from apprentice.sequencing.events import DecisionRequested, StepRecorded
+    from apprentice.site.model import Fault
+
+    site = _sheathing(inputs)
+    lost = Fault("Reach", "panel-1", kind="slip")  # on the carry: the first holding Reach
+    site = dataclasses.replace(
+        site, simulation=dataclasses.replace(site.simulation, faults=(lost,))
+    )
+    twin = MujocoTwin()
+    events: list[Any] = []
+    # the teacher's list cannot go on without the sheet on the frame: the job stops
+    with pytest.raises(InputError):
+        run_site(site, inputs[2], open_kb(None), twin=twin, observers=[events.append])
+    steps = [i for i, e in enumerate(events) if isinstance(e, StepRecorded)]
+    (dropped,) = [i for i in steps if events[i].record.outcome == "dropped"]
+    record = events[dropped].record
+    assert "lost suction" in record.message and "osb-stack-1 fell" in record.message
+    before = events[dropped - 1]
+    after = next(e for e in events[dropped:] if isinstance(e, DecisionRequested))
+    # held (material at the robot) before, not after: the SDA shows the board is gone
+    assert "MR" in before.decision.sda.key and "MR" not in after.decision.sda.key
+    (sheet,) = site.materials
+    rest = twin.world.poses[sheet.name]
+    box = twin.cell.materials[sheet.name]
+    # no rewinding: the board lies where physics put it, far from the stack and the frame
+    assert twin.data.xpos[box.body][2] == pytest.approx(
+        twin.material_pose(sheet.name, rest).z, abs=0.05
+    )
+    assert rest.distance_to(sheet.poses[-1]) > 0.3
+    assert rest.distance_to(site.targets[0].pose) > 0.3

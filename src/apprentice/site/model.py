@@ -284,7 +284,9 @@ class Obstacle:
 class Fault:
     """An injected fault: the first ``times`` executions of ``primitive`` fail.
 
-    ``kind`` is ``slip`` (grasp does not hold), ``unreachable`` (no plan),
+    ``kind`` is ``slip`` (grasp does not hold; on a Reach or Withdraw of the MuJoCo
+    twin that carries a board, the vacuum is lost half-way and the board falls),
+    ``unreachable`` (no plan),
     ``misfire`` (tool does nothing) or ``drift`` (the held or placed material
     ends ``offset`` metres off along x); by default it follows the primitive.
     """

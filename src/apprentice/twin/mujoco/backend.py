@@ -336,10 +336,21 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
         request = plan.request
         device = request.device
         primitive = request.primitive
-        fault = world.faults.take(primitive, request.workpiece)
+        carrying = world.holding.get(device) is not None
+        moving = primitive in ("Reach", "Withdraw")
+        # a slip on a motion is lost suction during a carry: kept for one with a board
+        fault = (
+            None
+            if moving and not carrying and self._slip_pending(primitive, request.workpiece)
+            else world.faults.take(primitive, request.workpiece)
+        )
         tolerance = world.site.tolerance_for(request.method)
 
-        if fault is not None and fault.effective_kind in ("unreachable", "misfire", "slip"):
+        if (
+            fault is not None
+            and fault.effective_kind in ("unreachable", "misfire", "slip")
+            and not (moving and fault.kind == "slip")
+        ):
             kind = fault.effective_kind
             return Outcome(
                 False,
@@ -347,6 +358,9 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
                 f"injected {kind} fault on {primitive} ({request.workpiece})",
                 {"injected": True},
             )
+
+        if moving and carrying and fault is not None and fault.kind == "slip":
+            return self._drop(plan)
 
         if primitive in ("Reach", "Withdraw"):
             if plan.joint_trajectory and self._stale(plan):
@@ -433,6 +447,33 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
         world.complete(instance, primitive)
         self._sense_materials()
         return Outcome(True, data={"instance": instance})
+
+    def _slip_pending(self, primitive: str, workpiece: str) -> bool:
+        for key in ((primitive, workpiece), (primitive, None)):
+            entry = self.world.faults.remaining.get(key)
+            if entry is not None and entry[1] > 0:
+                return entry[0].kind == "slip"
+        return False
+
+    def _drop(self, plan: Plan) -> Outcome:
+        """Suction lost half-way through a carry: the board falls, the step fails."""
+        world = self.world
+        device = plan.request.device
+        if self._stale(plan):
+            plan = self.plan(plan.request)
+        _, material, lost = self._simulate_drop(plan)
+        world.detach(device)
+        dm = self.cell.devices[device]
+        world.move_tcp(device, self._sensed_tcp(dm, world.tcp[device]))
+        self._sense_materials()  # where it came to rest, as the sensors see it
+        rest = self.material_pose(material, world.poses[material])
+        return Outcome(
+            False,
+            "dropped",
+            f"{device} lost suction {lost:.2f} s into {plan.request.primitive}: {material} "
+            f"fell and rests at ({rest.x:.2f}, {rest.y:.2f}, {rest.z:.2f})",
+            {"material": material, "lost_at": lost, "rest": [round(v, 4) for v in rest.as_list()]},
+        )
 
     def _stale(self, plan: Plan) -> bool:
         start = np.array(plan.joint_trajectory[0])

@@ -286,3 +286,41 @@ class MujocoServo(MujocoState):
                     intended,
                 )
             )
+
+    def _simulate_drop(self, plan: Plan, at: float = 0.5) -> tuple[ExecutionLog, str, float]:
+        """Run ``plan`` while the vacuum fails ``at`` (fraction) of the way: nothing rewinds.
+
+        The weld opens, the board falls under gravity, the arm stops where it is (its
+        servo holds the configuration it had) and the simulation runs on until the
+        board comes to rest. Returns the log, the material that fell and the time (s,
+        from the start of the motion) it was lost.
+        """
+        cell, model, data = self.cell, self.model, self.data
+        request = plan.request
+        dm = cell.devices[request.device]
+        held = self._held[request.device]
+        path, times = np.array(plan.joint_trajectory), np.array(plan.times)
+        dt = model.opt.timestep
+        grid = np.arange(1, math.ceil(float(times[-1]) / dt) + 1) * dt
+        reference, velocity, accel = hermite_reference(path, times, grid)
+        lost = max(1, int(at * len(reference)))
+        log = ExecutionLog(request.primitive, request.device, 0.0, 0)
+        start = data.time
+        for step in range(lost):
+            self._step({dm.name: (reference[step], velocity[step], accel[step])})
+        self._detach(request.device)  # the vacuum is lost: the board is a free body
+        here = data.qpos[dm.qpos_adr].copy()
+        self._hold[dm.name] = here
+        box = cell.materials[held.material]
+        steps = lost
+        rest_steps = math.ceil(REST_MAX / dt)
+        for k in range(rest_steps):
+            self._step({})
+            steps += 1
+            speed = float(np.linalg.norm(data.qvel[box.dof_adr : box.dof_adr + 3]))
+            if k > 10 and speed < REST_SPEED:
+                break
+        log.steps = steps
+        log.duration = round(data.time - start, 4)
+        self.executions.append(log)
+        return log, held.material, round(lost * dt, 4)
