@@ -308,7 +308,11 @@ class MujocoServo(MujocoState):
         start = data.time
         for step in range(lost):
             self._step({dm.name: (reference[step], velocity[step], accel[step])})
-        self._detach(request.device)  # the vacuum is lost: the board is a free body
+        # the vacuum is lost: the weld opens, the board is a free body
+        self._held.pop(request.device, None)
+        weld = cell.materials[held.material].welds.get(request.device)
+        if weld is not None:
+            data.eq_active[weld] = 0
         here = data.qpos[dm.qpos_adr].copy()
         self._hold[dm.name] = here
         box = cell.materials[held.material]
