@@ -1,9 +1,10 @@
 """The candidates walked for "another plan", and what counts as another plan.
 
 Other IK branches first, then routes through a lifted via point, then other
-planners; a plan is another one when its arm joints deviate from every rejected
-plan by more than ``min_deviation`` or its tool path by more than
-``min_workspace_deviation`` (a wrist flip is not another plan).
+planners; a plan is another one when its arm joints' route (joints 1-3) lies more
+than ``min_deviation`` from every rejected plan's, or its TCP route more than
+``min_workspace_deviation`` (both as Hausdorff distances between the routes, so a
+wrist flip, another timing or another waypoint spacing is not another plan).
 """
 
 from __future__ import annotations
@@ -34,6 +35,14 @@ def _resample(path: np.ndarray, samples: int) -> np.ndarray:
     return np.array([np.interp(u, lengths, path[:, j]) for j in range(path.shape[1])]).T
 
 
+def hausdorff(a: np.ndarray, b: np.ndarray) -> float:
+    """The symmetric Hausdorff distance between two point sequences (rows)."""
+    if len(a) == 0 or len(b) == 0:
+        return math.inf
+    d = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=2)
+    return float(max(d.min(axis=1).max(), d.min(axis=0).max()))
+
+
 class Alternatives(PlannerCore):
     """MotionPlanner's candidate list and its test for another plan."""
 
@@ -43,15 +52,17 @@ class Alternatives(PlannerCore):
         A wrist flip (joints 4-6 only) over the same tool path is not another plan.
         """
         cfg = self.config
-        if max_deviation(path[:, :3], rejected[:, :3]) > cfg.min_deviation:
+        # compared as routes, not as timings: the Hausdorff distance between the arm
+        # joints' curves and between the TCP's, so a route traversed with another
+        # timing, wrist turn or waypoint spacing is the same route
+        if hausdorff(_resample(path[:, :3], 96), _resample(rejected[:, :3], 96)) > (
+            cfg.min_deviation
+        ):
             return True
         solver = self.solvers[self.checker.device_name()]
-        a, b = _resample(path, 24), _resample(rejected, 24)
-        gap = max(
-            float(np.linalg.norm(solver.fk(qa)[0] - solver.fk(qb)[0]))
-            for qa, qb in zip(a, b, strict=True)
-        )
-        return gap > cfg.min_workspace_deviation
+        a = np.array([solver.fk(q)[0] for q in _resample(path, 96)])
+        b = np.array([solver.fk(q)[0] for q in _resample(rejected, 96)])
+        return hausdorff(a, b) > cfg.min_workspace_deviation
 
     def _candidates(self, branches: int, alternatives: bool) -> list[_Candidate]:
         cfg = self.config
