@@ -214,3 +214,22 @@ def test_lost_suction_mid_carry_drops_the_board_and_the_next_sda_shows_it(
     )
     assert rest.distance_to(sheet.poses[-1]) > 0.3
     assert rest.distance_to(site.targets[0].pose) > 0.3
+
+
+def test_a_target_that_intersects_an_obstacle_is_refused_when_the_site_loads(
+    inputs: tuple[Any, ...],
+) -> None:
+    from apprentice.errors import InputError
+
+    site = _sheathing(inputs)
+    (target,) = site.targets
+    p = target.pose
+    post = Obstacle("post", "cylinder", (0.1, 2.0), Pose(p.x + 0.5, p.y, 1.0))
+    with pytest.raises(InputError) as error:
+        MujocoTwin().setup(dataclasses.replace(site, obstacles=(post,)))
+    text = str(error.value)
+    assert "panel-1 intersects obstacle post" in text and "sheathing.yaml" in text
+    assert error.value.field == "pose"
+    # beside it, not in it: the same post 0.3 m off the sheet's long edge loads
+    beside = dataclasses.replace(post, pose=Pose(p.x + 0.5, p.y + 0.6 + 0.1 + 0.3, 1.0))
+    MujocoTwin().setup(dataclasses.replace(site, obstacles=(beside,)))

@@ -44,7 +44,7 @@ import mujoco
 import numpy as np
 
 from apprentice.cell.model import CellModel, DeviceModel, build_cell
-from apprentice.errors import PlanningError
+from apprentice.errors import InputError, PlanningError
 from apprentice.planning.ompl_planner import (
     HeldPart,
     MotionPlan,
@@ -63,6 +63,10 @@ from apprentice.twin.world import WorldState
 
 #: Time the world is given to settle after setup (s).
 SETUP_SETTLE = 0.3
+
+
+#: A target may touch an obstacle (a fixture it is built against), not cut into it (m).
+TARGET_OVERLAP = 0.001
 
 
 class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
@@ -113,6 +117,8 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
             self._cell = build_cell(site)
         model = self._cell.model
         self._data = mujoco.MjData(model)
+        mujoco.mj_kinematics(model, self._data)
+        self._refuse_blocked_targets(site)
         self._want = np.zeros(model.nv)
         self._torque = np.zeros(model.nv)
         self._jacp = np.zeros((3, model.nv))
@@ -173,6 +179,21 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
                     break
         data.qpos[dm.qpos_adr] = chosen
         mujoco.mj_kinematics(cell.model, data)
+
+    def _refuse_blocked_targets(self, site: Site) -> None:
+        """A target whose installed box cuts into an obstacle can never be built: bad input."""
+        cell, data = self._cell, self._data
+        for target, box in cell.targets.items():
+            for obstacle, geom in cell.obstacles.items():
+                depth = mujoco.mj_geomDistance(cell.model, data, box.geom, geom, 0.01, None)
+                if depth < -TARGET_OVERLAP:
+                    raise InputError(
+                        f"target {target} intersects obstacle {obstacle} "
+                        f"({-depth * 1000:.0f} mm deep where it is installed)",
+                        file=site.source,
+                        component=target,
+                        field="pose",
+                    )
 
     @staticmethod
     def _park(dm: DeviceModel) -> np.ndarray:
