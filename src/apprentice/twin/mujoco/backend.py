@@ -182,7 +182,7 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
 
     def _refuse_blocked_targets(self, site: Site) -> None:
         """A target whose installed box cuts into an obstacle can never be built: bad input."""
-        cell, data = self._cell, self._data
+        cell, data = self.cell, self.data
         for target, box in cell.targets.items():
             for obstacle, geom in cell.obstacles.items():
                 depth = mujoco.mj_geomDistance(cell.model, data, box.geom, geom, 0.01, None)
