@@ -63,6 +63,9 @@ class ExecutionLog:
     contacts: list[ContactRecord] = field(default_factory=list)
     #: largest joint deviation from the planned path while following it (rad or m)
     max_lag: float = 0.0
+    #: largest simulated joint speed / rated speed, and motor command / torque limit
+    max_speed_ratio: float = 0.0
+    max_command_ratio: float = 0.0
 
     @property
     def unintended(self) -> list[ContactRecord]:
@@ -199,6 +202,10 @@ class MujocoServo(MujocoState):
                 near = reference[max(step - 6, 0) : step + 1]
                 lag = float(np.min(np.max(np.abs(near - data.qpos[dm.qpos_adr]), axis=1)))
                 log.max_lag = max(log.max_lag, lag)
+            speed = float(np.max(np.abs(data.qvel[dm.dof_adr]) / dm.speed))
+            log.max_speed_ratio = max(log.max_speed_ratio, speed)
+            command = float(np.max(np.abs(data.ctrl[dm.actuator_ids]) / dm.torque))
+            log.max_command_ratio = max(log.max_command_ratio, command)
             if step >= len(reference) + settle:
                 error = float(np.max(np.abs(data.qpos[dm.qpos_adr] - goal)))
                 moving = any(
