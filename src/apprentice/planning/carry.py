@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator, Sequence
 
+import mujoco
 import numpy as np
 
 from apprentice.cell.model import DeviceModel, matrix_pose, pose_matrix, rotation_error
@@ -274,3 +275,67 @@ class CarryMoves(PlannerCore):
                 return None
             path = np.vstack((path, segment[1:]))
         return path
+
+    def _level_projection(self, device: DeviceModel, path: np.ndarray) -> np.ndarray | None:
+        """``path`` projected onto the level manifold, or None where that is not free.
+
+        Each waypoint (densified) keeps its TCP position; the held board is turned
+        level by the smallest rotation (so it keeps its heading), the TCP with it, and
+        the arm follows by IK seeded with the waypoint before. The projected path is
+        checked, motion by motion, under the level transport limits; it fails where
+        the IK has no solution, a joint jumps, or a motion is not free.
+        """
+        cfg = self.config
+        checker = self.checker
+        held = checker.held_part
+        if held is None or len(path) < 2:
+            return None
+        solver = self.solvers[device.name]
+        tilt, height = checker.tilt_limit_used, checker.height_limit
+        relaxed = (math.inf, height)
+        dense = np.vstack(
+            [
+                path[:1],
+                *(
+                    _steps(a, b, cfg.waypoint_spacing)
+                    for a, b in zip(path[:-1], path[1:], strict=True)
+                ),
+            ]
+        )
+        out = [dense[0]]
+        checker.limit_transport(tilt, height)
+        try:
+            for q in dense[1:]:
+                pos, rot = solver.fk(q)
+                board = rot @ held.rotation
+                normal = board[:, 2]
+                up = np.array([0.0, 0.0, 1.0 if normal[2] >= 0.0 else -1.0])
+                axis = np.cross(normal, up)
+                sin = float(np.linalg.norm(axis))
+                if sin > 1e-9:
+                    angle = math.atan2(sin, float(normal @ up))
+                    quat = np.zeros(4)
+                    mujoco.mju_axisAngle2Quat(quat, axis / sin, angle)
+                    turn = np.zeros(9)
+                    mujoco.mju_quat2Mat(turn, quat)
+                    rot = turn.reshape(3, 3) @ rot
+                solution = solver.solve_matrix(pos, rot, out[-1])
+                if solution is None:
+                    return None
+                if float(np.max(np.abs(solution.q - out[-1]))) > cfg.max_joint_jump:
+                    return None
+                if checker.motion_valid(out[-1], solution.q, cfg.resolution) >= 0:
+                    return None
+                out.append(solution.q)
+        finally:
+            checker.limit_transport(*relaxed)
+        if float(np.max(np.abs(out[-1] - path[-1]))) > 1e-3:
+            return None  # it ended on another configuration than the path's
+        out[-1] = path[-1]
+        return np.array(out)
+
+
+def _steps(a: np.ndarray, b: np.ndarray, spacing: float) -> np.ndarray:
+    """Points after ``a`` up to ``b``, at most ``spacing`` apart in every joint."""
+    n = max(1, math.ceil(float(np.max(np.abs(b - a))) / spacing))
+    return np.array([a + (b - a) * (k / n) for k in range(1, n + 1)])

@@ -31,6 +31,8 @@ class Dynamics:
     """Inverse dynamics of the cell's devices, with the payload one of them holds."""
 
     def __init__(self, cell: CellModel) -> None:
+        import toppra  # noqa: F401  (loaded with the planner, not in its first plan's time)
+
         self.cell = cell
         self.model = copy.deepcopy(cell.model)
         self.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)

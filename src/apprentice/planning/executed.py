@@ -183,12 +183,40 @@ def parameterise(
     torque: np.ndarray | None = None,
     minimum: float = 0.2,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Samples and times of the executed trajectory along ``dense`` (rest to rest)."""
+    """Samples and times of the executed trajectory along ``dense`` (rest to rest).
+
+    TOPP-RA runs under the velocity and acceleration limits first; the torques are
+    then checked on its result, and only where they would stretch the trajectory by
+    more than 2 % does TOPP-RA run again with the torque constraint (the inverse
+    dynamics at every grid point), so a heavy load slows the motion where it must.
+    """
+    dense = np.asarray(dense, dtype=float)
+    if torques is None or torque is None:
+        return _parameterise(dense, velocity, acceleration, None, None, minimum, False)
+    fast = _parameterise(dense, velocity, acceleration, torques, torque, minimum, False)
+    kinematic = _stretch(*fast, velocity, acceleration, None, None)
+    full = _stretch(*fast, velocity, acceleration, torques, torque)
+    if full <= kinematic * 1.02:
+        samples, times = fast
+        return samples, times * full
+    return _parameterise(dense, velocity, acceleration, torques, torque, minimum, True)
+
+
+def _parameterise(
+    dense: np.ndarray,
+    velocity: np.ndarray,
+    acceleration: np.ndarray,
+    torques: Torques | None,
+    torque: np.ndarray | None,
+    minimum: float,
+    with_torque: bool,
+) -> tuple[np.ndarray, np.ndarray]:
+    """TOPP-RA (with the torque constraint or not), sampled; stretched only when
+    ``with_torque`` (else the caller stretches)."""
     import toppra
     import toppra.algorithm as algo
     import toppra.constraint as constraint
 
-    dense = np.asarray(dense, dtype=float)
     if len(dense) < 2:
         return dense[:1], np.array([0.0])
     steps = np.linalg.norm(np.diff(dense, axis=0), axis=1)
@@ -212,6 +240,7 @@ def parameterise(
         static = torques(dense, np.zeros_like(dense), np.zeros_like(dense))
         if np.any(np.abs(static) > torque):
             raise _too_heavy(dense, static, torque)
+    if with_torque and torques is not None and torque is not None:
 
         def inverse(q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
             out: np.ndarray = torques(q, v, a)[0]
@@ -237,5 +266,6 @@ def parameterise(
     samples[0], samples[-1] = dense[0], dense[-1]
     if times[-1] < minimum:
         times *= minimum / times[-1]
-    times *= _stretch(samples, times, velocity, acceleration, torques, torque)
+    if with_torque or torques is None:
+        times *= _stretch(samples, times, velocity, acceleration, torques, torque)
     return samples, times

@@ -241,6 +241,12 @@ class MotionPlanner(CarryMoves, ToolMoves, Alternatives):
                 continue
             if prefix is not None:
                 path = np.vstack((prefix, path[1:]))
+            if self.checker.held_part is not None:
+                # a carry found in joint space: projected onto the level manifold where
+                # that is free (else it stays as found, and its plan says it is not level)
+                level = self._level_projection(device, path)
+                if level is not None:
+                    path = level
             if rejected and not all(self.differs(path, r) for r in rejected):
                 failures.append((candidate.label, "too_close"))
                 continue

@@ -124,6 +124,28 @@ def _slerp_matrix(ra: np.ndarray, rb: np.ndarray, t: float) -> np.ndarray:
     return out
 
 
+#: An executed sample this close (rad, Euclidean in joint space) to the checked path is on it.
+ON_PATH = 1e-3
+
+
+def _off_path(samples: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """Each sample's joint-space distance to the polyline ``path``."""
+    if len(path) < 2:
+        single: np.ndarray = np.linalg.norm(samples - path[:1], axis=1)
+        return single
+    a, b = path[:-1], path[1:]
+    ab = b - a
+    length2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18)
+    out = np.empty(len(samples))
+    for start in range(0, len(samples), 64):  # in blocks: samples x segments x dof
+        s = samples[start : start + 64]
+        rel = s[:, None, :] - a[None, :, :]
+        t = np.clip(np.einsum("kij,ij->ki", rel, ab) / length2[None, :], 0.0, 1.0)
+        gap = rel - t[:, :, None] * ab[None, :, :]
+        out[start : start + 64] = np.sqrt(np.min(np.einsum("kij,kij->ki", gap, gap), axis=1))
+    return out
+
+
 class PlannerCore:
     """The state and building blocks MotionPlanner's parts share (set up by MotionPlanner)."""
 
@@ -295,7 +317,7 @@ class PlannerCore:
         for spacing in (0.0, 0.01, 0.0025):
             fitted = dense if spacing == 0.0 else densify(dense, spacing)
             samples, times = parameterise(fitted, velocity, acceleration, torques, torque)
-            blocked = self._executed_blocked(samples)
+            blocked = self._executed_blocked(samples, dense)
             if blocked < 0:
                 break
         else:
@@ -315,12 +337,18 @@ class PlannerCore:
             },
         )
 
-    def _executed_blocked(self, samples: np.ndarray) -> int:
-        """The first executed sample whose motion from the one before is not free, or -1."""
+    def _executed_blocked(self, samples: np.ndarray, checked: np.ndarray) -> int:
+        """The first executed sample whose motion from the one before is not free, or -1.
+
+        Motions between samples that stay within :data:`ON_PATH` (rad) of the checked
+        path ``checked`` (a polyline every motion of which was checked) are that path;
+        the others are checked as it was.
+        """
         checker, resolution = self.checker, self.config.resolution
-        for k in range(1, len(samples)):
-            if checker.motion_valid(samples[k - 1], samples[k], resolution) >= 0:
-                return k
+        off = _off_path(samples, checked) > ON_PATH
+        for k in np.flatnonzero(off[1:] | off[:-1]).tolist():
+            if checker.motion_valid(samples[k], samples[k + 1], resolution) >= 0:
+                return k + 1
         return -1
 
     def _finish(
