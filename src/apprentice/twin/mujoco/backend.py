@@ -57,7 +57,7 @@ from apprentice.scene.pose import Pose
 from apprentice.site.model import Device, Site
 from apprentice.twin.base import MotionRequest, Outcome, Plan, Twin
 from apprentice.twin.mujoco.grasp import MujocoGrasp
-from apprentice.twin.mujoco.sensing import SENSING, MujocoSensing
+from apprentice.twin.mujoco.sensing import SENSING, STALE_WAIT, MujocoSensing
 from apprentice.twin.mujoco.servo import DWELL, TOOL_DWELL, ExecutionLog, MujocoServo
 from apprentice.twin.world import WorldState
 
@@ -133,6 +133,7 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
         #: plans that failed in execution (unplanned contact, deviation), by request and
         #: start configuration: a retry of the same step must differ from them
         self._failed: dict[str, list[np.ndarray]] = {}
+        self._last_seen = {}
         for device in site.cell:  # everyone parked first, then to their homes
             dm = self._cell.devices[device.name]
             park = self._park(dm)
@@ -242,6 +243,7 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
         key = self._request_key(request, q)
         if primitive == "Reach":
             self._reach_check(request, (start_pose, *request.poses))
+            self._refuse_stale(request)
             poses = tuple(request.poses)
             if poses and self._held_part(name) is not None:
                 points.append(poses[-1].position)  # where the carried board is put down
@@ -468,6 +470,23 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
         world.complete(instance, primitive)
         self._sense_materials()
         return Outcome(True, data={"instance": instance})
+
+    def _refuse_stale(self, request: MotionRequest) -> None:
+        """A Reach to a board whose pose is stale waits for a sighting, then asks."""
+        name = request.component
+        if self._markers is None or request.role != "material" or name is None:
+            return
+        if name not in self.stale_materials():
+            return
+        self.settle(STALE_WAIT)  # wait: the board may come back into view
+        age = self.stale_materials().get(name)
+        if age is not None:
+            raise PlanningError(
+                "stale",
+                f"{name}'s marker has not been seen for {age:.1f} s: its pose is stale "
+                "(occluded or moved); waiting did not help, a person must look",
+                {"material": name, "unseen_s": round(age, 2)},
+            )
 
     def _slip_pending(self, primitive: str, workpiece: str) -> bool:
         for key in ((primitive, workpiece), (primitive, None)):

@@ -20,6 +20,10 @@ from apprentice.twin.world import WorldScene
 
 #: Pose sensing of the boards: the simulation's truth, or ArUco markers on a camera.
 SENSING = ("truth", "markers")
+#: A board whose marker no camera has seen for this long (s) has a stale pose.
+STALE_AFTER = 2.0
+#: How long (s) a step that needs a stale board waits for a fresh sighting.
+STALE_WAIT = 0.5
 
 
 class MujocoSensing(MujocoState):
@@ -58,15 +62,29 @@ class MujocoSensing(MujocoState):
             readings = self._markers.read(self.data)
             self.marker_report = marker_errors(self.cell, self.data, readings)
             held = {h.material for h in self._held.values()}
+            now = float(self.data.time)
+            seen = self._last_seen
             for name in self.cell.materials:
+                # a board set up where the site file says, or held, is known
+                if name in held or name not in seen:
+                    seen[name] = now
                 if name in held or name not in readings:
                     if name in held:
                         world.poses[name] = self.material_pose(name, world.poses[name])
                     continue
+                seen[name] = now
                 world.poses[name] = readings[name].pose
+            self.marker_report["stale"] = sorted(self.stale_materials())
             return
         for name in self.cell.materials:
             world.poses[name] = self.material_pose(name, world.poses[name])
+
+    def stale_materials(self) -> dict[str, float]:
+        """Boards whose marker no camera has seen for more than :data:`STALE_AFTER`
+        seconds, with that time: their poses are the last sensed ones, maybe wrong."""
+        seen = self._last_seen
+        now = float(self.data.time)
+        return {n: now - t for n, t in seen.items() if now - t > STALE_AFTER}
 
     def _place_material(self, name: str, pose: Pose) -> None:
         """Put a free board at ``pose`` at rest (an injected drift)."""

@@ -36,6 +36,8 @@ class MujocoState:
     #: the marker camera (``sensing="markers"``), else None
     _markers: Any
     marker_report: dict[str, Any]
+    #: marker sensing: when (simulation time, s) each board was last seen or known
+    _last_seen: dict[str, float]
 
     # -- accessors -----------------------------------------------------------------
     @property
