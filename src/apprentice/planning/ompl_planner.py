@@ -22,11 +22,14 @@ an operation instance, or the start of a motion. Everything else is a collision.
 
 "Another plan" walks a fixed list of candidates (other IK branches first, then
 routes through a lifted via point, then other planners) and keeps the first whose
-maximum joint deviation from every rejected plan exceeds 0.2 rad. Seeds derive
-from the configured seed and the request, and OMPL stops after a budget of state
-checks rather than a time limit, so a seeded run is reproducible on any machine.
-Trajectories are time-parameterised from the joint speed limits with trapezoidal
-ramps, coming to rest where the path turns sharply.
+route differs from every rejected plan's (``Alternatives.differs``: joints 1-3 by
+0.2 rad or the TCP by 0.1 m, Hausdorff); none such is "no different plan". Seeds
+derive from the configured seed and the request, and OMPL stops after a budget of
+state checks rather than a time limit, so a seeded run is reproducible on any
+machine. Trajectories are timed by TOPP-RA on the curve the servo follows, with the
+held board's torques (:mod:`apprentice.planning.executed`), and their samples are
+collision-checked; a carry found in joint space is projected onto the level
+manifold where that is free, else its plan says it is not level.
 """
 
 from __future__ import annotations
@@ -142,7 +145,7 @@ class MotionPlanner(CarryMoves, ToolMoves, Alternatives):
             if rejected and all(max_deviation(path, r) <= cfg.min_deviation for r in rejected):
                 raise PlanningError(
                     "no_alternative",
-                    "a straight retreat has no alternative",
+                    "no different plan: a straight retreat has no alternative",
                     {"rejected": len(rejected)},
                 )
             return self._finish(
@@ -312,8 +315,9 @@ class MotionPlanner(CarryMoves, ToolMoves, Alternatives):
         if rejected:
             raise PlanningError(
                 "no_alternative",
-                f"no plan for {device_name} differs by more than {cfg.min_deviation} rad from "
-                f"the {len(rejected)} rejected",
+                f"no different plan: none for {device_name} differs by more than "
+                f"{cfg.min_deviation} rad (arm joints) or {cfg.min_workspace_deviation} m "
+                f"(TCP route) from the {len(rejected)} rejected",
                 {"rejected": len(rejected), "tried": failures},
             )
         assert last_error is not None

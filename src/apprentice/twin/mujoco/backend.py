@@ -393,7 +393,7 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
                     return Outcome(False, error.kind, str(error), error.data)
             log, failed = self._simulate(plan)
             if failed is not None:
-                if plan.joint_trajectory and failed.kind in ("collision", "tracking"):
+                if plan.joint_trajectory and failed.kind in ("collision", "deviation", "tracking"):
                     key = self._request_key(request, plan.joint_trajectory[0])
                     self._failed.setdefault(key, []).append(np.array(plan.joint_trajectory))
                 return failed

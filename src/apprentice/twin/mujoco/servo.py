@@ -30,6 +30,8 @@ TOOL_DWELL = 0.4
 SETTLE = 0.4
 #: A trajectory must end within this joint error (rad / m) of its last waypoint.
 ARRIVAL = 1e-4
+#: A motion that leaves its planned path by more than this (rad / m) is stopped.
+DEVIATION = 0.05
 #: A released board has come to rest below this speed (m/s), or after REST_MAX s.
 REST_SPEED = 0.002
 REST_MAX = 2.5
@@ -198,10 +200,14 @@ class MujocoServo(MujocoState):
             step += 1
             if data.ncon:
                 self._record(log, robot, tips, material, data.time - start_time, dm, ends)
+                if log.unintended:  # the monitor stops the motion at the first touch
+                    break
             if step <= len(reference):  # distance to the path (a small delay is no error)
                 near = reference[max(step - 6, 0) : step + 1]
                 lag = float(np.min(np.max(np.abs(near - data.qpos[dm.qpos_adr]), axis=1)))
                 log.max_lag = max(log.max_lag, lag)
+                if lag > DEVIATION:  # ... or where it leaves the planned path
+                    break
             speed = float(np.max(np.abs(data.qvel[dm.dof_adr]) / dm.speed))
             log.max_speed_ratio = max(log.max_speed_ratio, speed)
             command = float(np.max(np.abs(data.ctrl[dm.actuator_ids]) / dm.torque))
@@ -226,8 +232,20 @@ class MujocoServo(MujocoState):
             failure = Outcome(
                 False,
                 "collision",
-                f"{request.device} touched {other} during {request.primitive}",
-                {"contacts": sorted({(c.geom1, c.geom2) for c in log.unintended})},
+                f"{request.device} touched {other} during {request.primitive} "
+                f"({first.geom1} with {first.geom2} at {first.time:.2f} s): stopped",
+                {
+                    "contacts": sorted({(c.geom1, c.geom2) for c in log.unintended}),
+                    "stopped_at": first.time,
+                },
+            )
+        elif log.max_lag > DEVIATION:
+            failure = Outcome(
+                False,
+                "deviation",
+                f"{request.device} left its planned path by {log.max_lag:.3f} "
+                f"(> {DEVIATION}) during {request.primitive}: stopped",
+                {"deviation": round(log.max_lag, 4), "stopped_at": round(log.duration, 3)},
             )
         elif arrived > 10 * ARRIVAL:
             failure = Outcome(
