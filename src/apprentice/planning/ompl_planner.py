@@ -22,11 +22,14 @@ an operation instance, or the start of a motion. Everything else is a collision.
 
 "Another plan" walks a fixed list of candidates (other IK branches first, then
 routes through a lifted via point, then other planners) and keeps the first whose
-maximum joint deviation from every rejected plan exceeds 0.2 rad. Seeds derive
-from the configured seed and the request, and OMPL stops after a budget of state
-checks rather than a time limit, so a seeded run is reproducible on any machine.
-Trajectories are time-parameterised from the joint speed limits with trapezoidal
-ramps, coming to rest where the path turns sharply.
+route differs from every rejected plan's (``Alternatives.differs``: joints 1-3 by
+0.2 rad or the TCP by 0.1 m, Hausdorff); none such is "no different plan". Seeds
+derive from the configured seed and the request, and OMPL stops after a budget of
+state checks rather than a time limit, so a seeded run is reproducible on any
+machine. Trajectories are timed by TOPP-RA on the curve the servo follows, with the
+held board's torques (:mod:`apprentice.planning.executed`), and their samples are
+collision-checked; a carry found in joint space is projected onto the level
+manifold where that is free, else its plan says it is not level.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ from apprentice.errors import PlanningError
 from apprentice.planning.alternatives import Alternatives, max_deviation
 from apprentice.planning.carry import CarryMoves
 from apprentice.planning.checking import CollisionChecker, HeldPart
+from apprentice.planning.dynamics import Dynamics
 from apprentice.planning.ik import IKSolver
 from apprentice.planning.ompl_search import PLANNERS, ompl_path
 from apprentice.planning.planner_core import MotionPlan, PlannerConfig
@@ -87,6 +91,7 @@ class MotionPlanner(CarryMoves, ToolMoves, Alternatives):
             edge_fraction=self.config.edge_fraction,
         )
         self.solvers = {name: IKSolver(cell.model, d) for name, d in cell.devices.items()}
+        self.dynamics = Dynamics(cell)
 
     # -- public API ------------------------------------------------------------------
     def prepare(
@@ -140,7 +145,7 @@ class MotionPlanner(CarryMoves, ToolMoves, Alternatives):
             if rejected and all(max_deviation(path, r) <= cfg.min_deviation for r in rejected):
                 raise PlanningError(
                     "no_alternative",
-                    "a straight retreat has no alternative",
+                    "no different plan: a straight retreat has no alternative",
                     {"rejected": len(rejected)},
                 )
             return self._finish(
@@ -183,18 +188,23 @@ class MotionPlanner(CarryMoves, ToolMoves, Alternatives):
                 if rejected and not all(self.differs(path, r) for r in rejected):
                     failures.append((label, "too_close"))
                     continue
-                return self._finish(
-                    device,
-                    path,
-                    start_pose,
-                    poses,
-                    "cartesian",
-                    label,
-                    seed,
-                    started,
-                    checks0,
-                    failures,
-                )
+                try:
+                    return self._finish(
+                        device,
+                        path,
+                        start_pose,
+                        poses,
+                        "cartesian",
+                        label,
+                        seed,
+                        started,
+                        checks0,
+                        failures,
+                    )
+                except PlanningError as error:  # its executed curve is not free
+                    last_error = error
+                    failures.append((label, error.kind))
+                    continue
             # no level route is free (another arm parked in the board's sweep, say): plan
             # in joint space under the height limit only, and say so in the plan
             self.checker.limit_transport(math.inf, self.checker.height_limit)
@@ -234,22 +244,33 @@ class MotionPlanner(CarryMoves, ToolMoves, Alternatives):
                 continue
             if prefix is not None:
                 path = np.vstack((prefix, path[1:]))
+            if self.checker.held_part is not None:
+                # a carry found in joint space: projected onto the level manifold where
+                # that is free (else it stays as found, and its plan says it is not level)
+                level = self._level_projection(device, path)
+                if level is not None:
+                    path = level
             if rejected and not all(self.differs(path, r) for r in rejected):
                 failures.append((candidate.label, "too_close"))
                 continue
-            return self._finish(
-                device,
-                path,
-                start_pose,
-                poses,
-                candidate.planner,
-                branches[candidate.branch].branch
-                + (f"+via{candidate.via}" if candidate.via else ""),
-                seed,
-                started,
-                checks0,
-                failures,
-            )
+            try:
+                return self._finish(
+                    device,
+                    path,
+                    start_pose,
+                    poses,
+                    candidate.planner,
+                    branches[candidate.branch].branch
+                    + (f"+via{candidate.via}" if candidate.via else ""),
+                    seed,
+                    started,
+                    checks0,
+                    failures,
+                )
+            except PlanningError as error:  # its executed curve is not free
+                last_error = error
+                failures.append((candidate.label, error.kind))
+                continue
         if carrying and self.checker.height_limit != math.inf:
             # The last resort, an unconstrained carry marked "level": false in the plan:
             # the cell leaves no carry under the height limit either (the sheathing cell's
@@ -294,8 +315,9 @@ class MotionPlanner(CarryMoves, ToolMoves, Alternatives):
         if rejected:
             raise PlanningError(
                 "no_alternative",
-                f"no plan for {device_name} differs by more than {cfg.min_deviation} rad from "
-                f"the {len(rejected)} rejected",
+                f"no different plan: none for {device_name} differs by more than "
+                f"{cfg.min_deviation} rad (arm joints) or {cfg.min_workspace_deviation} m "
+                f"(TCP route) from the {len(rejected)} rejected",
                 {"rejected": len(rejected), "tried": failures},
             )
         assert last_error is not None

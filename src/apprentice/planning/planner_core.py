@@ -28,6 +28,8 @@ from apprentice.cell.model import (
 )
 from apprentice.errors import PlanningError
 from apprentice.planning.checking import CollisionChecker
+from apprentice.planning.dynamics import Dynamics
+from apprentice.planning.executed import limit_ratios, parameterise
 from apprentice.planning.ik import IKSolver
 from apprentice.planning.ompl_search import ompl_path
 from apprentice.planning.timing import densify, time_parameterise, topp
@@ -70,6 +72,9 @@ class PlannerConfig:
     speed_scale: float = 0.6
     #: fraction of the joint acceleration limits used by the time parameterisation (TOPP)
     accel_scale: float = 1.0
+    #: fraction of the motors' torque limits the timing may use (the rest is the servo's
+    #: feedback headroom)
+    torque_scale: float = 0.8
     ramp: float = 0.3
     #: plans closer than this (max joint deviation, rad) to a rejected one are discarded
     min_deviation: float = 0.2
@@ -119,6 +124,28 @@ def _slerp_matrix(ra: np.ndarray, rb: np.ndarray, t: float) -> np.ndarray:
     return out
 
 
+#: An executed sample this close (rad, Euclidean in joint space) to the checked path is on it.
+ON_PATH = 1e-3
+
+
+def _off_path(samples: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """Each sample's joint-space distance to the polyline ``path``."""
+    if len(path) < 2:
+        single: np.ndarray = np.linalg.norm(samples - path[:1], axis=1)
+        return single
+    a, b = path[:-1], path[1:]
+    ab = b - a
+    length2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18)
+    out = np.empty(len(samples))
+    for start in range(0, len(samples), 64):  # in blocks: samples x segments x dof
+        s = samples[start : start + 64]
+        rel = s[:, None, :] - a[None, :, :]
+        t = np.clip(np.einsum("kij,ij->ki", rel, ab) / length2[None, :], 0.0, 1.0)
+        gap = rel - t[:, :, None] * ab[None, :, :]
+        out[start : start + 64] = np.sqrt(np.min(np.einsum("kij,kij->ki", gap, gap), axis=1))
+    return out
+
+
 class PlannerCore:
     """The state and building blocks MotionPlanner's parts share (set up by MotionPlanner)."""
 
@@ -126,6 +153,7 @@ class PlannerCore:
     config: PlannerConfig
     checker: CollisionChecker
     solvers: dict[str, IKSolver]
+    dynamics: Dynamics
     #: the state-check budget of this plan's OMPL queries (0: ``config.max_checks``)
     _max_checks: int
 
@@ -269,6 +297,60 @@ class PlannerCore:
             },
         )
 
+    def _time(
+        self, device: DeviceModel, dense: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+        """TOPP-RA on the executed curve, torques with the held board (see ``executed``)."""
+        cfg = self.config
+        dynamics = self.dynamics
+        dynamics.set_payload(device, self.checker.held_part)
+        velocity = device.speed * cfg.speed_scale
+        acceleration = device.accel * cfg.accel_scale
+        torque = device.torque * cfg.torque_scale
+
+        def torques(q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+            return dynamics.torques(device, q, v, a)
+
+        # the servo follows a spline through the path, not its straight pieces: the
+        # executed samples are checked as the path was (the held board included); where
+        # the spline cuts a corner into something, it is fitted to a denser path
+        for spacing in (0.0, 0.01, 0.0025):
+            fitted = dense if spacing == 0.0 else densify(dense, spacing)
+            samples, times = parameterise(fitted, velocity, acceleration, torques, torque)
+            blocked = self._executed_blocked(samples, dense)
+            if blocked < 0:
+                break
+        else:
+            raise PlanningError(
+                "collision",
+                f"{device.name}: the executed trajectory comes into collision at sample "
+                f"{blocked} of {len(samples)}",
+                {"device": device.name, "sample": blocked, "stage": "executed"},
+            )
+        ratios = limit_ratios(samples, times, velocity, acceleration, torques, torque)
+        return (
+            samples,
+            times,
+            {
+                "payload_kg": round(dynamics.payload, 2),
+                "limit_ratios": {k: round(v, 4) for k, v in ratios.items()},
+            },
+        )
+
+    def _executed_blocked(self, samples: np.ndarray, checked: np.ndarray) -> int:
+        """The first executed sample whose motion from the one before is not free, or -1.
+
+        Motions between samples that stay within :data:`ON_PATH` (rad) of the checked
+        path ``checked`` (a polyline every motion of which was checked) are that path;
+        the others are checked as it was.
+        """
+        checker, resolution = self.checker, self.config.resolution
+        off = _off_path(samples, checked) > ON_PATH
+        for k in np.flatnonzero(off[1:] | off[:-1]).tolist():
+            if checker.motion_valid(samples[k], samples[k + 1], resolution) >= 0:
+                return k + 1
+        return -1
+
     def _finish(
         self,
         device: DeviceModel,
@@ -284,7 +366,10 @@ class PlannerCore:
     ) -> MotionPlan:
         cfg = self.config
         dense = densify(path, cfg.waypoint_spacing)
-        if len(device.accel):
+        timing: dict[str, Any] = {}
+        if len(device.accel) and len(device.torque) and len(dense) > 1:
+            dense, times, timing = self._time(device, dense)
+        elif len(device.accel):
             times = topp(dense, device.speed * cfg.speed_scale, device.accel * cfg.accel_scale)
         else:
             times = time_parameterise(dense, device.speed * cfg.speed_scale, cfg.ramp)
@@ -299,6 +384,7 @@ class PlannerCore:
             pos, rot = frames[-1]
             tool.append(matrix_pose(pos, rot, poses[-1] if poses else reference))
         data: dict[str, Any] = {"skipped": [list(f) for f in failures]} if failures else {}
+        data.update(timing)
         held = self.checker.held_part
         if held is not None:
             # the board's tilt and centre height from the same TCP frames (what
@@ -313,6 +399,12 @@ class PlannerCore:
             data["max_tilt"] = round(max(t for t, _ in tilts), 5)
             data["max_load_height"] = round(max(z for _, z in tilts), 4)
             data["level"] = bool(data["max_tilt"] <= self.checker.tilt_limit_used)
+            data["carry"] = {
+                "material": held.material,
+                "tilt_deg": round(math.degrees(data["max_tilt"]), 1),
+                "height": round(data["max_load_height"], 3),
+                "level": data["level"],
+            }
         return MotionPlan(
             device=device.name,
             joint_names=device.joint_names,

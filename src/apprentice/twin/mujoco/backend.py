@@ -44,7 +44,7 @@ import mujoco
 import numpy as np
 
 from apprentice.cell.model import CellModel, DeviceModel, build_cell
-from apprentice.errors import PlanningError
+from apprentice.errors import InputError, PlanningError
 from apprentice.planning.ompl_planner import (
     HeldPart,
     MotionPlan,
@@ -57,12 +57,16 @@ from apprentice.scene.pose import Pose
 from apprentice.site.model import Device, Site
 from apprentice.twin.base import MotionRequest, Outcome, Plan, Twin
 from apprentice.twin.mujoco.grasp import MujocoGrasp
-from apprentice.twin.mujoco.sensing import SENSING, MujocoSensing
+from apprentice.twin.mujoco.sensing import SENSING, STALE_WAIT, MujocoSensing
 from apprentice.twin.mujoco.servo import DWELL, TOOL_DWELL, ExecutionLog, MujocoServo
 from apprentice.twin.world import WorldState
 
 #: Time the world is given to settle after setup (s).
 SETUP_SETTLE = 0.3
+
+
+#: A target may touch an obstacle (a fixture it is built against), not cut into it (m).
+TARGET_OVERLAP = 0.001
 
 
 class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
@@ -113,6 +117,8 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
             self._cell = build_cell(site)
         model = self._cell.model
         self._data = mujoco.MjData(model)
+        mujoco.mj_kinematics(model, self._data)
+        self._refuse_blocked_targets(site)
         self._want = np.zeros(model.nv)
         self._torque = np.zeros(model.nv)
         self._jacp = np.zeros((3, model.nv))
@@ -124,6 +130,10 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
         self._held = {}
         self._hold = {}
         self.executions = []
+        #: plans that failed in execution (unplanned contact, deviation), by request and
+        #: start configuration: a retry of the same step must differ from them
+        self._failed: dict[str, list[np.ndarray]] = {}
+        self._last_seen = {}
         for device in site.cell:  # everyone parked first, then to their homes
             dm = self._cell.devices[device.name]
             park = self._park(dm)
@@ -171,6 +181,21 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
         data.qpos[dm.qpos_adr] = chosen
         mujoco.mj_kinematics(cell.model, data)
 
+    def _refuse_blocked_targets(self, site: Site) -> None:
+        """A target whose installed box cuts into an obstacle can never be built: bad input."""
+        cell, data = self.cell, self.data
+        for target, box in cell.targets.items():
+            for obstacle, geom in cell.obstacles.items():
+                depth = mujoco.mj_geomDistance(cell.model, data, box.geom, geom, 0.01, None)
+                if depth < -TARGET_OVERLAP:
+                    raise InputError(
+                        f"target {target} intersects obstacle {obstacle} "
+                        f"({-depth * 1000:.0f} mm deep where it is installed)",
+                        file=site.source,
+                        component=target,
+                        field="pose",
+                    )
+
     @staticmethod
     def _park(dm: DeviceModel) -> np.ndarray:
         if dm.arm is not None:
@@ -215,11 +240,10 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
             )
         planner = self.planner
         points: list[tuple[float, float, float]] = [start_pose.position]
-        key = f"{primitive}|{name}|{request.component}|{request.instance}|" + ",".join(
-            f"{v:.4f}" for v in q
-        )
+        key = self._request_key(request, q)
         if primitive == "Reach":
             self._reach_check(request, (start_pose, *request.poses))
+            self._refuse_stale(request)
             poses = tuple(request.poses)
             if poses and self._held_part(name) is not None:
                 points.append(poses[-1].position)  # where the carried board is put down
@@ -239,6 +263,28 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
                 for p in rejected
                 if p.joint_names == dm.joint_names and p.joint_trajectory
             ]
+            failed = self._failed.get(key, [])
+            if failed and not earlier:
+                # a retry after an unplanned contact: another route, not the same one
+                try:
+                    motion = planner.plan_poses(
+                        name,
+                        q,
+                        poses,
+                        start_pose=start_pose,
+                        rejected=failed,
+                        key=key + f"|retry{len(failed)}",
+                        lift=world.site.device(name).withdraw_distance
+                        if self._held_part(name) is not None
+                        else 0.0,
+                    )
+                except PlanningError as error:
+                    raise PlanningError(
+                        error.kind,
+                        f"{error} (after {len(failed)} failed execution(s) of this step)",
+                        {**error.data, "failed_executions": len(failed)},
+                    ) from error
+                return self._as_plan(request, motion, alternative, failed=len(failed))
             held = self._held_part(name)
             motion = planner.plan_poses(
                 name,
@@ -272,6 +318,23 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
                 0,
                 0.0,
             )
+        return self._as_plan(request, motion, alternative)
+
+    @staticmethod
+    def _request_key(request: MotionRequest, q: Sequence[float] | np.ndarray) -> str:
+        return f"{request.primitive}|{request.device}|{request.component}|{request.instance}|" + (
+            ",".join(f"{v:.4f}" for v in q)
+        )
+
+    def _as_plan(
+        self,
+        request: MotionRequest,
+        motion: MotionPlan,
+        alternative: int,
+        *,
+        failed: int = 0,
+    ) -> Plan:
+        extra: dict[str, Any] = {"retry_after_failures": failed} if failed else {}
         return Plan(
             request,
             motion.tool_path,
@@ -286,6 +349,7 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
                 "collision_checks": motion.checks,
                 "planning_time": round(motion.planning_time, 6),
                 **motion.data,
+                **extra,
             },
         )
 
@@ -295,10 +359,21 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
         request = plan.request
         device = request.device
         primitive = request.primitive
-        fault = world.faults.take(primitive, request.workpiece)
+        carrying = world.holding.get(device) is not None
+        moving = primitive in ("Reach", "Withdraw")
+        # a slip on a motion is lost suction during a carry: kept for one with a board
+        fault = (
+            None
+            if moving and not carrying and self._slip_pending(primitive, request.workpiece)
+            else world.faults.take(primitive, request.workpiece)
+        )
         tolerance = world.site.tolerance_for(request.method)
 
-        if fault is not None and fault.effective_kind in ("unreachable", "misfire", "slip"):
+        if (
+            fault is not None
+            and fault.effective_kind in ("unreachable", "misfire", "slip")
+            and not (moving and fault.kind == "slip")
+        ):
             kind = fault.effective_kind
             return Outcome(
                 False,
@@ -306,6 +381,9 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
                 f"injected {kind} fault on {primitive} ({request.workpiece})",
                 {"injected": True},
             )
+
+        if moving and carrying and fault is not None and fault.kind == "slip":
+            return self._drop(plan)
 
         if primitive in ("Reach", "Withdraw"):
             if plan.joint_trajectory and self._stale(plan):
@@ -315,6 +393,9 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
                     return Outcome(False, error.kind, str(error), error.data)
             log, failed = self._simulate(plan)
             if failed is not None:
+                if plan.joint_trajectory and failed.kind in ("collision", "deviation", "tracking"):
+                    key = self._request_key(request, plan.joint_trajectory[0])
+                    self._failed.setdefault(key, []).append(np.array(plan.joint_trajectory))
                 return failed
             reference = plan.tool_path[-1]
             world.move_tcp(device, self._sensed_tcp(self.cell.devices[device], reference))
@@ -389,6 +470,50 @@ class MujocoTwin(MujocoSensing, MujocoGrasp, MujocoServo, Twin):
         world.complete(instance, primitive)
         self._sense_materials()
         return Outcome(True, data={"instance": instance})
+
+    def _refuse_stale(self, request: MotionRequest) -> None:
+        """A Reach to a board whose pose is stale waits for a sighting, then asks."""
+        name = request.component
+        if self._markers is None or request.role != "material" or name is None:
+            return
+        if name not in self.stale_materials():
+            return
+        self.settle(STALE_WAIT)  # wait: the board may come back into view
+        age = self.stale_materials().get(name)
+        if age is not None:
+            raise PlanningError(
+                "stale",
+                f"{name}'s marker has not been seen for {age:.1f} s: its pose is stale "
+                "(occluded or moved); waiting did not help, a person must look",
+                {"material": name, "unseen_s": round(age, 2)},
+            )
+
+    def _slip_pending(self, primitive: str, workpiece: str) -> bool:
+        for key in ((primitive, workpiece), (primitive, None)):
+            entry = self.world.faults.remaining.get(key)
+            if entry is not None and entry[1] > 0:
+                return entry[0].kind == "slip"
+        return False
+
+    def _drop(self, plan: Plan) -> Outcome:
+        """Suction lost half-way through a carry: the board falls, the step fails."""
+        world = self.world
+        device = plan.request.device
+        if self._stale(plan):
+            plan = self.plan(plan.request)
+        _, material, lost = self._simulate_drop(plan)
+        world.detach(device)
+        dm = self.cell.devices[device]
+        world.move_tcp(device, self._sensed_tcp(dm, world.tcp[device]))
+        self._sense_materials()  # where it came to rest, as the sensors see it
+        rest = self.material_pose(material, world.poses[material])
+        return Outcome(
+            False,
+            "dropped",
+            f"{device} lost suction {lost:.2f} s into {plan.request.primitive}: {material} "
+            f"fell and rests at ({rest.x:.2f}, {rest.y:.2f}, {rest.z:.2f})",
+            {"material": material, "lost_at": lost, "rest": [round(v, 4) for v in rest.as_list()]},
+        )
 
     def _stale(self, plan: Plan) -> bool:
         start = np.array(plan.joint_trajectory[0])

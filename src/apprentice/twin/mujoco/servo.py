@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 
 from apprentice.cell.model import GRAVITY, SERVO_BANDWIDTH, DeviceModel
+from apprentice.planning.executed import hermite_reference
 from apprentice.twin.base import Outcome, Plan
 from apprentice.twin.mujoco.state import MujocoState
 
@@ -29,6 +30,8 @@ TOOL_DWELL = 0.4
 SETTLE = 0.4
 #: A trajectory must end within this joint error (rad / m) of its last waypoint.
 ARRIVAL = 1e-4
+#: A motion that leaves its planned path by more than this (rad / m) is stopped.
+DEVIATION = 0.05
 #: A released board has come to rest below this speed (m/s), or after REST_MAX s.
 REST_SPEED = 0.002
 REST_MAX = 2.5
@@ -36,33 +39,6 @@ REST_MAX = 2.5
 #: start or the end of its motion (soft contacts sink a fraction of a millimetre).
 RESTING_DEPTH = 0.002
 RESTING_RADIUS = 0.05
-
-
-def hermite_reference(
-    path: np.ndarray, times: np.ndarray, grid: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Servo reference on ``grid``: a C1 cubic Hermite through the timed waypoints.
-
-    Waypoint velocities are finite differences (zero at both ends), so position,
-    velocity and acceleration feed-forward agree with each other.
-    """
-    if len(path) < 2 or len(grid) == 0 or float(times[-1]) <= 0.0:
-        rest = np.repeat(path[-1:], len(grid), axis=0)
-        return rest, np.zeros_like(rest), np.zeros_like(rest)
-    slopes = np.gradient(path, times, axis=0) if len(path) > 2 else np.zeros_like(path)
-    slopes[0] = slopes[-1] = 0.0
-    t = np.clip(grid, times[0], times[-1])
-    k = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
-    h = (times[k + 1] - times[k])[:, None]
-    u = ((t - times[k])[:, None]) / h
-    p0, p1, m0, m1 = path[k], path[k + 1], slopes[k] * h, slopes[k + 1] * h
-    u2, u3 = u * u, u * u * u
-    pos = (2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * m0 + (-2 * u3 + 3 * u2) * p1
-    pos += (u3 - u2) * m1
-    vel = ((6 * u2 - 6 * u) * p0 + (3 * u2 - 4 * u + 1) * m0 + (-6 * u2 + 6 * u) * p1) / h
-    vel += (3 * u2 - 2 * u) * m1 / h
-    acc = ((12 * u - 6) * p0 + (6 * u - 4) * m0 + (-12 * u + 6) * p1 + (6 * u - 2) * m1) / (h * h)
-    return pos, vel, acc
 
 
 @dataclass(frozen=True, slots=True)
@@ -89,6 +65,9 @@ class ExecutionLog:
     contacts: list[ContactRecord] = field(default_factory=list)
     #: largest joint deviation from the planned path while following it (rad or m)
     max_lag: float = 0.0
+    #: largest simulated joint speed / rated speed, and motor command / torque limit
+    max_speed_ratio: float = 0.0
+    max_command_ratio: float = 0.0
 
     @property
     def unintended(self) -> list[ContactRecord]:
@@ -221,10 +200,18 @@ class MujocoServo(MujocoState):
             step += 1
             if data.ncon:
                 self._record(log, robot, tips, material, data.time - start_time, dm, ends)
+                if log.unintended:  # the monitor stops the motion at the first touch
+                    break
             if step <= len(reference):  # distance to the path (a small delay is no error)
                 near = reference[max(step - 6, 0) : step + 1]
                 lag = float(np.min(np.max(np.abs(near - data.qpos[dm.qpos_adr]), axis=1)))
                 log.max_lag = max(log.max_lag, lag)
+                if lag > DEVIATION:  # ... or where it leaves the planned path
+                    break
+            speed = float(np.max(np.abs(data.qvel[dm.dof_adr]) / dm.speed))
+            log.max_speed_ratio = max(log.max_speed_ratio, speed)
+            command = float(np.max(np.abs(data.ctrl[dm.actuator_ids]) / dm.torque))
+            log.max_command_ratio = max(log.max_command_ratio, command)
             if step >= len(reference) + settle:
                 error = float(np.max(np.abs(data.qpos[dm.qpos_adr] - goal)))
                 moving = any(
@@ -245,8 +232,20 @@ class MujocoServo(MujocoState):
             failure = Outcome(
                 False,
                 "collision",
-                f"{request.device} touched {other} during {request.primitive}",
-                {"contacts": sorted({(c.geom1, c.geom2) for c in log.unintended})},
+                f"{request.device} touched {other} during {request.primitive} "
+                f"({first.geom1} with {first.geom2} at {first.time:.2f} s): stopped",
+                {
+                    "contacts": sorted({(c.geom1, c.geom2) for c in log.unintended}),
+                    "stopped_at": first.time,
+                },
+            )
+        elif log.max_lag > DEVIATION:
+            failure = Outcome(
+                False,
+                "deviation",
+                f"{request.device} left its planned path by {log.max_lag:.3f} "
+                f"(> {DEVIATION}) during {request.primitive}: stopped",
+                {"deviation": round(log.max_lag, 4), "stopped_at": round(log.duration, 3)},
             )
         elif arrived > 10 * ARRIVAL:
             failure = Outcome(
@@ -312,3 +311,45 @@ class MujocoServo(MujocoState):
                     intended,
                 )
             )
+
+    def _simulate_drop(self, plan: Plan, at: float = 0.5) -> tuple[ExecutionLog, str, float]:
+        """Run ``plan`` while the vacuum fails ``at`` (fraction) of the way: nothing rewinds.
+
+        The weld opens, the board falls under gravity, the arm stops where it is (its
+        servo holds the configuration it had) and the simulation runs on until the
+        board comes to rest. Returns the log, the material that fell and the time (s,
+        from the start of the motion) it was lost.
+        """
+        cell, model, data = self.cell, self.model, self.data
+        request = plan.request
+        dm = cell.devices[request.device]
+        held = self._held[request.device]
+        path, times = np.array(plan.joint_trajectory), np.array(plan.times)
+        dt = model.opt.timestep
+        grid = np.arange(1, math.ceil(float(times[-1]) / dt) + 1) * dt
+        reference, velocity, accel = hermite_reference(path, times, grid)
+        lost = max(1, int(at * len(reference)))
+        log = ExecutionLog(request.primitive, request.device, 0.0, 0)
+        start = data.time
+        for step in range(lost):
+            self._step({dm.name: (reference[step], velocity[step], accel[step])})
+        # the vacuum is lost: the weld opens, the board is a free body
+        self._held.pop(request.device, None)
+        weld = cell.materials[held.material].welds.get(request.device)
+        if weld is not None:
+            data.eq_active[weld] = 0
+        here = data.qpos[dm.qpos_adr].copy()
+        self._hold[dm.name] = here
+        box = cell.materials[held.material]
+        steps = lost
+        rest_steps = math.ceil(REST_MAX / dt)
+        for k in range(rest_steps):
+            self._step({})
+            steps += 1
+            speed = float(np.linalg.norm(data.qvel[box.dof_adr : box.dof_adr + 3]))
+            if k > 10 and speed < REST_SPEED:
+                break
+        log.steps = steps
+        log.duration = round(data.time - start, 4)
+        self.executions.append(log)
+        return log, held.material, round(lost * dt, 4)
