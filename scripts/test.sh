@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Set up and run the whole test suite on a fresh Debian machine (README, second command).
 # Installs what the tests need: Debian's Chromium (browser tests), OSMesa/EGL (offscreen
-# MuJoCo rendering), a venv with the test extras; then ruff, mypy and pytest.
+# MuJoCo rendering), a venv with the test extras from the lock (APPRENTICE_DEPS=newest: the
+# newest releases instead); then ruff, mypy and pytest.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -18,8 +19,16 @@ if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
 fi
 
 python3 -m venv .venv
-.venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q -e '.[test,ros]'
+if [ "${APPRENTICE_DEPS:-lock}" = newest ]; then
+  # The newest releases within pyproject.toml's bounds (what a fresh unpinned install gets).
+  .venv/bin/python -m pip install -q --upgrade pip
+  .venv/bin/python -m pip install -q --upgrade --upgrade-strategy eager -e '.[test,ros]'
+else
+  # The lock (requirements/lock.txt, hashes checked); refresh it with `bash scripts/lock.sh`.
+  bash scripts/lock.sh --check
+  .venv/bin/python -m pip install -q --require-hashes -r requirements/lock.txt
+  .venv/bin/python -m pip install -q --no-deps -e .
+fi
 
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
 .venv/bin/ruff check src tests benchmarks scripts
