@@ -295,9 +295,14 @@ def test_a_job_stopped_by_its_failure_budget_resumes(
     assert main([*args, "--journal", str(journal)]) == 1
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "stuck" in err and "failed 5 times in a row" in err
-    assert main(["resume", str(journal), "--json"]) == 0  # two more slips, then it holds
+    # Resuming is the same job: the watch still sees five slips in a row and stops again.
+    assert main(["resume", str(journal), "--json"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "failed 5 times in a row" in err and "--retry" in err
+    # The cause fixed (the cell's remaining two slips repaired): --retry goes on.
+    assert main(["resume", str(journal), "--retry", "--json"]) == 0
     total = json.loads(capsys.readouterr().out)["total"]
-    assert total["steps"] == 29 + 7
+    assert total["steps"] == 29 + 5
 
 
 # -- the cross-cell job ---------------------------------------------------------------------

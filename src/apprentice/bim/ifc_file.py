@@ -84,8 +84,9 @@ def open_ifc(path: str | Path, notes: list[str] | None = None) -> Any:
 
     path = Path(path)
     source = str(path)
-    if not path.is_file():
-        raise InputError("no such file", file=source)
+    from apprentice.inputs.files import check_regular_file
+
+    check_regular_file(path, "IFC")  # a device or a FIFO would block: refused first
     declared = _header_schema(path)
     readable = (*SUPPORTED_SCHEMAS, *MIGRATED_SCHEMAS)
     if declared is not None and _family_or_old(declared) is None:

@@ -354,11 +354,10 @@ def check_ifc_schema_names(found: IfcText, source: str) -> None:
 
 def check_ifc_file(path: str | Path) -> IfcText:
     """Read ``path`` and run both checks; InputError naming the line at the first problem."""
+    from apprentice.inputs.files import read_input_bytes
+
     p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise InputError(f"cannot read IFC: {exc.strerror or exc}", file=str(p)) from None
+    raw = read_input_bytes(p, "IFC")
     found = check_ifc_text(raw, str(p))
     check_ifc_schema_names(found, str(p))
     return found

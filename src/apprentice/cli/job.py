@@ -57,6 +57,13 @@ def register(sub: Any) -> None:
         help="go on with this teacher file instead of the journaled one (e.g. one that "
         "ran out of steps, corrected); kept in the journal",
     )
+    p.add_argument(
+        "--retry",
+        action="store_true",
+        help="the job stopped on a fault (its failure watch) and the cause is fixed: the "
+        "watch starts afresh from the last committed step (a simulated cell's injected "
+        "faults are repaired)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_resume)
 
@@ -95,7 +102,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def cmd_resume(args: argparse.Namespace) -> int:
     from apprentice.jobs.commands import resume
 
-    result = resume(args.journal, teacher=args.teacher)
+    result = resume(args.journal, teacher=args.teacher, retry=args.retry)
     print_report(result.report(supervision=True), as_json=args.json)
     return 0
 

@@ -122,7 +122,26 @@ def report_of(error: BaseException) -> ErrorReport:
     if isinstance(error, ApprenticeError):
         return ErrorReport(shorten(str(error)), EXIT_FAULT, "fault")
     if isinstance(error, sqlite3.OperationalError):  # locked, disk full: the run's fault
-        return ErrorReport(shorten(f"knowledge base: {error}"), EXIT_FAULT, "fault")
+        text = str(error).lower()
+        if "disk is full" in text:
+            message = (
+                f"the disk is full (ENOSPC: {error}); free some space and run the command "
+                "again (a journaled job: `apprentice resume JOURNAL` goes on)"
+            )
+        elif "locked" in text or "busy" in text:
+            message = f"another process holds the database ({error}); wait for it or stop it"
+        else:
+            message = f"knowledge base: {error}"
+        return ErrorReport(shorten(message), EXIT_FAULT, "fault")
+    if isinstance(error, sqlite3.IntegrityError):  # two writers at once, not a bad file
+        return ErrorReport(
+            shorten(
+                f"another process changed the database at the same moment ({error}); "
+                "the file is not damaged: run the command again"
+            ),
+            EXIT_FAULT,
+            "fault",
+        )
     if isinstance(error, sqlite3.DatabaseError):  # "file is not a database", malformed image
         return ErrorReport(
             shorten(f"knowledge base is not a valid SQLite file ({error})"), EXIT_INPUT, "input"

@@ -19,6 +19,7 @@ import yaml
 
 from apprentice.errors import InputError
 from apprentice.inputs.checks import check_kb_path, check_output_path
+from apprentice.inputs.files import read_input_text
 from apprentice.jobs.options import JobOptions
 from apprentice.jobs.rollback import restore_on_refusal
 from apprentice.jobs.run import JobResult
@@ -155,11 +156,18 @@ def run_simulate(options: JobOptions, sites: Sequence[Site], teacher: Teacher) -
 
 
 # -- resume -----------------------------------------------------------------------------
-def resume(journal_path: str, *, teacher: str | None = None) -> JobResult:
+def resume(journal_path: str, *, teacher: str | None = None, retry: bool = False) -> JobResult:
     """Go on with the job of ``journal_path`` after any stop (``teacher`` replaces the
-    journaled teacher file, e.g. one that ran out of steps, corrected)."""
+    journaled teacher file, e.g. one that ran out of steps, corrected). ``retry``: the
+    cause of a fault stop was fixed; the failure watch starts afresh (and a simulated
+    cell's injected faults are repaired) from the last committed step."""
     from apprentice.jobs.journal import Journal
-    from apprentice.jobs.runner import check_resumable, repair_log, run_journaled_job
+    from apprentice.jobs.runner import (
+        check_resumable,
+        mark_retry,
+        repair_log,
+        run_journaled_job,
+    )
     from apprentice.knowledge.kb import open_kb
     from apprentice.sequencing.teacher import teacher_from_mapping
 
@@ -170,7 +178,7 @@ def resume(journal_path: str, *, teacher: str | None = None) -> JobResult:
         sites = _load_sites(journal.check_sites())
         if teacher:
             loaded = load_teacher(teacher)
-            text = Path(teacher).read_text(encoding="utf-8")
+            text = read_input_text(teacher, "teacher")
         else:
             assert spec.teacher_text is not None
             try:
@@ -183,6 +191,8 @@ def resume(journal_path: str, *, teacher: str | None = None) -> JobResult:
             raise InputError("the job's knowledge base folder is gone", file=spec.kb)
         if spec.log is not None:
             repair_log(spec.log, journal.steps(), int(journal.meta("log_offset", 0)))
+        if retry:
+            mark_retry(journal)
         if text is not None:  # every input checked: now the journal may change
             assert teacher is not None
             journal.set_meta("teacher", str(Path(teacher).resolve()))

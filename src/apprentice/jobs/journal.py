@@ -19,6 +19,7 @@ from __future__ import annotations
 import datetime as _dt
 import hashlib
 import json
+import os
 import sqlite3
 import uuid
 from collections import deque
@@ -29,6 +30,8 @@ from types import MappingProxyType
 from typing import Any
 
 from apprentice.errors import ApprenticeError, InputError
+from apprentice.inputs.files import check_regular_file, read_input_text
+from apprentice.inputs.storage import describe_os_error, fsync_folder, raise_storage_error
 from apprentice.sequencing.events import DecisionCancelled, PlanProposed
 from apprentice.sequencing.session import Session, StepRecord
 
@@ -89,6 +92,63 @@ def record_from_line(line: Mapping[str, Any]) -> StepRecord:
     )
 
 
+def _is_kb(path: Path) -> bool:
+    """Does this SQLite file hold a knowledge base (read-only look at its tables)?"""
+    try:
+        db = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=1.0)
+        try:
+            names = {row[0] for row in db.execute("SELECT name FROM sqlite_master")}
+        finally:
+            db.close()
+    except sqlite3.Error:
+        return False
+    return "knowledge" in names and "steps" not in names
+
+
+def _write_atomically(
+    path: Path, meta: Mapping[str, Any], sites: Sequence[tuple[Any, ...]]
+) -> None:
+    """Write a whole new journal beside ``path``, fsync it, then rename it into place.
+
+    A stop at any moment (``kill -9``, disk full, a power cut) leaves either no journal
+    or a complete one, never a 0-byte or half-made file at ``path``.
+    """
+    tmp = path.with_name(f".{path.name}.creating-{os.getpid()}")
+    try:
+        for suffix in ("", "-wal", "-shm", "-journal"):
+            Path(str(tmp) + suffix).unlink(missing_ok=True)
+        db = sqlite3.connect(str(tmp), isolation_level=None)
+        try:
+            db.execute("PRAGMA journal_mode=DELETE")
+            db.execute("PRAGMA synchronous=FULL")
+            db.execute("BEGIN IMMEDIATE")
+            for statement in _SCHEMA:
+                db.execute(statement)
+            db.executemany(
+                "INSERT INTO meta VALUES (?, ?)", [(k, json.dumps(v)) for k, v in meta.items()]
+            )
+            db.executemany("INSERT INTO sites (idx, path, sha256) VALUES (?, ?, ?)", sites)
+            db.execute("COMMIT")
+            # WAL from here on (a header flag in the file itself: every opening uses it).
+            db.execute("PRAGMA journal_mode=WAL")
+        finally:
+            db.close()
+        with tmp.open("rb+") as handle:
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+        fsync_folder(path.parent)
+    except sqlite3.OperationalError as exc:
+        raise_storage_error(exc, path, "the job journal")
+        raise
+    except OSError as exc:
+        raise InputError(
+            f"cannot write the job journal ({describe_os_error(exc)})", file=str(path)
+        ) from None
+    finally:
+        for suffix in ("", "-wal", "-shm", "-journal"):
+            Path(str(tmp) + suffix).unlink(missing_ok=True)
+
+
 @dataclass(frozen=True)
 class JobSpec:
     """What a journal says the job is."""
@@ -145,6 +205,7 @@ class Journal:
             db.execute("PRAGMA synchronous=FULL")
             db.execute("PRAGMA busy_timeout=5000")
         except sqlite3.DatabaseError as exc:
+            raise_storage_error(exc, path, "the job journal")
             raise InputError(f"not a job journal ({exc})", file=str(path)) from None
         return db
 
@@ -178,7 +239,7 @@ class Journal:
             raise InputError("directory does not exist", file=str(p))
         teacher_text = None
         if teacher is not None:
-            teacher_text = Path(teacher).read_text(encoding="utf-8")
+            teacher_text = read_input_text(teacher, "teacher")
         meta = {
             "format": JOURNAL_FORMAT,
             "version": JOURNAL_VERSION,
@@ -193,38 +254,37 @@ class Journal:
             "teacher_text": teacher_text,
             "created": _now(),
         }
-        db = cls._connect(p)
-        db.execute("BEGIN IMMEDIATE")
-        try:
-            for statement in _SCHEMA:
-                db.execute(statement)
-            db.executemany(
-                "INSERT INTO meta VALUES (?, ?)", [(k, json.dumps(v)) for k, v in meta.items()]
-            )
-            db.executemany(
-                "INSERT INTO sites (idx, path, sha256) VALUES (?, ?, ?)",
-                [(i, str(Path(s).resolve()), sha256_of(s)) for i, s in enumerate(sites)],
-            )
-            db.execute("COMMIT")
-        except BaseException:
-            db.execute("ROLLBACK")
-            db.close()
-            raise
-        return cls(p, db)
+        rows = [(i, str(Path(s).resolve()), sha256_of(s)) for i, s in enumerate(sites)]
+        _write_atomically(p, meta, rows)
+        return cls(p, cls._connect(p))
 
     @classmethod
     def open(cls, path: str | Path) -> Journal:
         p = Path(path)
         if not p.is_file():
             raise InputError("no such journal", file=str(p))
+        check_regular_file(p, "job journal")
         with p.open("rb") as handle:
-            if not handle.read(16).startswith(b"SQLite format 3"):
-                raise InputError("not a job journal (not a SQLite file)", file=str(p))
+            head = handle.read(100)
+        if not head:
+            raise InputError(
+                "an empty file, not a job journal: the job stopped before its journal was "
+                "written; run the simulate command again",
+                file=str(p),
+            )
+        if not head.startswith(b"SQLite format 3"):
+            raise InputError("not a job journal (not a SQLite file)", file=str(p))
+        if _is_kb(p):
+            raise InputError(
+                "a knowledge base, not a job journal: give the --journal file of `simulate`",
+                file=str(p),
+            )
         db = cls._connect(p)
         try:
             journal = cls(p, db)
         except sqlite3.DatabaseError as exc:
             db.close()
+            raise_storage_error(exc, p, "the job journal")
             raise InputError(f"not a job journal ({exc})", file=str(p)) from None
         if journal._meta.get("format") != JOURNAL_FORMAT:
             db.close()
@@ -363,6 +423,10 @@ class SiteJournal:
         self.site = site
         self._restore: deque[dict[str, Any]] = deque(restore)
         self._alternative = 0
+
+    def pending_lines(self) -> list[dict[str, Any]]:
+        """The journaled steps still to restore."""
+        return list(self._restore)
 
     @property
     def restoring(self) -> bool:

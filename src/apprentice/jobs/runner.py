@@ -23,7 +23,7 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from apprentice.errors import ApprenticeError
+from apprentice.errors import ApprenticeError, ExecutionFault
 from apprentice.jobs.journal import (
     Journal,
     JournalError,
@@ -41,6 +41,7 @@ from apprentice.sequencing.teacher import SimulatedCoworker, Teacher
 from apprentice.site.model import Site
 from apprentice.twin import make_twin
 from apprentice.twin.base import Twin
+from apprentice.twin.world import FaultBudget, WorldState
 
 
 class DecisionIds:
@@ -155,6 +156,47 @@ class Acknowledge:
             observer(event)
 
 
+# -- retrying after a stop -------------------------------------------------------------
+def retry_here(session: Session, twin: Twin) -> None:
+    """The cause of a stop was fixed: the failure watch starts afresh and the simulated
+    cell's remaining injected faults (``simulation.faults``) no longer fire."""
+    session.budget.reset()
+    try:
+        world = getattr(twin, "world", None)
+    except Exception:  # a backend without a world of its own (a ROS 2 cell)
+        world = None
+    if isinstance(world, WorldState):
+        world.faults = FaultBudget()
+
+
+class RetryPoints:
+    """Applies :func:`retry_here` right after the journaled step a retry went on from."""
+
+    def __init__(self, session: Session, twin: Twin, steps: Sequence[int], own: set[int]) -> None:
+        self.session, self.twin = session, twin
+        self.steps = {step for step in steps if step in own}
+
+    def __call__(self, event: object) -> None:
+        if isinstance(event, StepRecorded) and event.record.step in self.steps:
+            retry_here(self.session, self.twin)
+
+
+def mark_retry(journal: Journal) -> None:
+    """``resume --retry``: record where the job goes on after its cause was fixed."""
+    stopped = journal.meta("stopped")
+    if not stopped:
+        raise JournalError(
+            f"{journal.path}: the job was not stopped by a fault (its failure watch); "
+            "`apprentice resume` without --retry goes on"
+        )
+    retries = list(journal.meta("retries", []) or [])
+    point = {"site": int(stopped["site"]), "step": journal.last_step()}
+    if point not in retries:
+        retries.append(point)
+    journal.set_meta("retries", retries)
+    journal.set_meta("stopped", None)
+
+
 # -- running sites --------------------------------------------------------------------
 def attach_policies(session: Session, *policies: object) -> None:
     """Improved learning and confident approval follow the session's steps."""
@@ -212,17 +254,31 @@ def run_journaled_site(
     coworker = SimulatedCoworker(teacher).attach(session)
     gate = Acknowledge(observers, journal.last_step(), open_=not sink.restoring)
     session.subscribe(gate)
+    # Where a `resume --retry` went on after the cause of a stop was fixed: there the
+    # failure watch starts afresh and the simulated cell's injected faults are repaired,
+    # at the same step on every later restore (so a kill -9 after a retry resumes to
+    # the same job). Without a retry the watch counts on: a resumed job is the same job.
+    retries = [int(r["step"]) for r in journal.meta("retries", []) or [] if r["site"] == index]
+    own_steps = {int(line["step"]) for line in sink.pending_lines()}
+    session.subscribe(RetryPoints(session, backend, retries, own_steps))
     try:
         session.setup()
-        restoring = sink.restoring
+        for step in retries:
+            if step not in own_steps:  # retried before this site made a step
+                retry_here(session, backend)
         result.asked += restore(session, sink)
-        if restoring:
-            # A resumed job gets a fresh failure budget: the steps it stopped on were
-            # counted before the stop, and resuming is a person's decision to go on.
-            session.budget.reset()
         gate.open = True
         while (decision := session.pending) is not None:
-            check_budget(session, site)
+            try:
+                check_budget(session, site)
+            except ExecutionFault as fault:
+                journal.set_meta("stopped", {"site": index, "step": journal.last_step()})
+                raise ExecutionFault(
+                    fault.kind,
+                    f"{fault.args[0].partition(': ')[2]}; once the cause is fixed, "
+                    f"`apprentice resume {journal.path} --retry` goes on",
+                    fault.data,
+                ) from None
             result.asked += 1  # the approval policy left this decision to a person
             coworker.respond(decision)
         journal.set_meta(f"asked_{index}", result.asked - asked_before)

@@ -252,16 +252,19 @@ def read_knowledge(path: str | Path) -> KnowledgeBase:
     """A KB from a JSON export or a SQLite file (opened read-only in effect: nothing written)."""
     if is_url(path):
         return open_kb(str(path))
+    from apprentice.inputs.files import check_regular_file, read_input_bytes
+    from apprentice.inputs.text import decode_utf8, yaml_problem
+
     p = Path(path)
     if not p.exists():
         raise InputError("file does not exist", file=str(p))
+    check_regular_file(p, "knowledge")  # /dev/zero, a FIFO: refused before reading
     with p.open("rb") as handle:
         head = handle.read(16)
     if head.startswith(b"SQLite format 3"):
         return _read_sqlite(p)
-    from apprentice.inputs.text import decode_utf8, yaml_problem
 
-    text = decode_utf8(p.read_bytes(), str(p))
+    text = decode_utf8(read_input_bytes(p, "knowledge export"), str(p))
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:

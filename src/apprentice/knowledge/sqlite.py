@@ -239,11 +239,7 @@ class SQLiteStore(KnowledgeStore):
                     field="user_version",
                 )
             if not tables:
-                self._db.execute("BEGIN IMMEDIATE")
-                for statement in _statements(_SCHEMA):
-                    self._db.execute(statement)
-                self._db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
-                self._db.execute("COMMIT")
+                self._create()
             self._cache = MemoryStore()
             self._shm: mmap.mmap | None = None
             self._shm_header = b""
@@ -252,7 +248,30 @@ class SQLiteStore(KnowledgeStore):
             self._data_version = -1
             self._reload()
         except sqlite3.DatabaseError as exc:
+            from apprentice.inputs.storage import raise_storage_error
+
+            raise_storage_error(exc, self.path, "the knowledge base")
             raise InputError(f"not a SQLite knowledge base ({exc})", file=str(self.path)) from exc
+
+    def _create(self) -> None:
+        """Give a new file the schema. Two processes creating one KB at the same moment
+        both get here: the second waits for the first's write lock and then finds the
+        schema made (and creates nothing) instead of failing on the first's rows."""
+        db = self._db
+        db.execute("BEGIN IMMEDIATE")
+        try:
+            (tables,) = db.execute(
+                "SELECT count(*) FROM sqlite_master WHERE type='table'"
+            ).fetchone()
+            if not tables:
+                for statement in _statements(_SCHEMA):
+                    db.execute(statement)
+                db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+            db.execute("COMMIT")
+        except BaseException:
+            if db.in_transaction:
+                db.execute("ROLLBACK")
+            raise
 
     def _migrate(self, version: int) -> None:
         """Upgrade an older KB in one transaction (all or nothing)."""
@@ -275,7 +294,8 @@ class SQLiteStore(KnowledgeStore):
             db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
             db.execute("COMMIT")
         except BaseException:
-            db.execute("ROLLBACK")
+            if db.in_transaction:  # a full disk rolled it back already
+                db.execute("ROLLBACK")
             raise
 
     # -- the read cache -------------------------------------------------------
@@ -565,7 +585,8 @@ class SQLiteStore(KnowledgeStore):
             db.executemany(_INSERT_PROVENANCE, [_provenance_values(p) for p in lines])
             db.execute("COMMIT")
         except BaseException:
-            db.execute("ROLLBACK")
+            if db.in_transaction:  # a full disk rolled it back already
+                db.execute("ROLLBACK")
             raise
         self._catch_up_own(base)
         return len(incoming)
@@ -592,7 +613,8 @@ class SQLiteStore(KnowledgeStore):
             self._bump_epoch()
             db.execute("COMMIT")
         except BaseException:
-            db.execute("ROLLBACK")
+            if db.in_transaction:  # a full disk rolled it back already
+                db.execute("ROLLBACK")
             raise
         self._reload()
 
@@ -667,7 +689,8 @@ class SQLiteStore(KnowledgeStore):
             self._bump_epoch()
             db.execute("COMMIT")
         except BaseException:
-            db.execute("ROLLBACK")
+            if db.in_transaction:  # a full disk rolled it back already
+                db.execute("ROLLBACK")
             raise
         self._reload()
         return sum(plan.values())

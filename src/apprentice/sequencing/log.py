@@ -38,8 +38,10 @@ def read_log(path: str | Path) -> list[dict[str, Any]]:
     """A log's lines; a torn last line (a stop while writing it) is left out. A line that
     is not a JSON object elsewhere is bad input (InputError naming the line)."""
     lines: list[dict[str, Any]] = []
+    from apprentice.inputs.files import read_input_bytes
+
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        text = read_input_bytes(path, "log").decode("utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"cannot read log ({exc})", file=str(path)) from None
     rows = text.split("\n")

@@ -127,14 +127,12 @@ def teacher_from_mapping(data: Any, *, file: str, registry: Registry | None = No
 
 
 def load_teacher(path: str | Path, registry: Registry | None = None) -> Teacher:
+    from apprentice.inputs.files import read_input_bytes
     from apprentice.inputs.text import decode_utf8, yaml_problem
     from apprentice.site.file import _Loader as site_yaml_loader
 
     p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise InputError(f"cannot read teacher file ({exc.strerror})", file=str(p)) from None
+    raw = read_input_bytes(p, "teacher")
     text = decode_utf8(raw, str(p))
     try:
         # The site file's loader: libyaml when present, duplicate keys refused.

@@ -103,6 +103,10 @@ def load_site(path: str | Path, registry: Registry | None = None) -> Site:
     path = Path(path)
     source = str(path)
     suffix = path.suffix.lower()
+    if path.exists():
+        from apprentice.inputs.files import check_regular_file
+
+        check_regular_file(path, "site")  # /dev/zero, a FIFO: refused before reading
     if suffix not in (".yaml", ".yml", ".json"):
         reader = reader_for(suffix, source)
         if reader is not None:
@@ -114,10 +118,8 @@ def load_site(path: str | Path, registry: Registry | None = None) -> Site:
         raise InputError(
             f"unknown site file suffix {path.suffix!r}", file=source, valid=SITE_SUFFIXES
         )
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        reason = exc.strerror or str(exc)
-        raise InputError(f"cannot read the site file: {reason}", file=source) from None
+    from apprentice.inputs.files import read_input_bytes
+
+    raw = read_input_bytes(path, "site")
     text = decode_utf8(raw, source)
     return site_from_mapping(_decode(text, suffix, source), source=source, registry=registry)
