@@ -142,7 +142,9 @@ def test_kb_export_import_merge_show(capsys: pytest.CaptureFixture[str], tmp_pat
     upper = {
         (e["sda"], e["primitive"]): e["count"] for e in shown["entries"] if e["session"] == "M"
     }
-    assert upper[("MT=1,RR=1,CC=1", "Reach(material)")] == 2
+    # a.json and a hold the same decisions (by decision id): counted once, not twice
+    assert upper[("MT=1,RR=1,CC=1", "Reach(material)")] == 1
+    assert len(shown["provenance"]) == len(exported["provenance"])
     code, out, _ = run(capsys, "kb", "show", str(b))
     assert "session C" in out and "co-worker@handling-arm" in out
 

@@ -14,7 +14,7 @@ from typing import Any
 
 from apprentice.cli.common import SESSION_CHOICES, print_json
 from apprentice.errors import InputError
-from apprentice.inputs.checks import check_kb_path
+from apprentice.inputs.checks import check_distinct, check_kb_path
 
 
 def register(sub: Any) -> None:
@@ -97,6 +97,7 @@ def cmd_kb_export(args: argparse.Namespace) -> int:
     from apprentice.knowledge.kb import read_knowledge
 
     check_output_path(args.out, "export file")
+    check_distinct({"--out": args.out}, {"KB": args.kb})  # never replace the KB with its JSON
     kb = read_knowledge(args.kb)
     text = json.dumps(kb.to_json(), indent=1)
     kb.close()
@@ -110,6 +111,9 @@ def cmd_kb_export(args: argparse.Namespace) -> int:
 def cmd_kb_import(args: argparse.Namespace) -> int:
     from apprentice.knowledge.kb import open_kb, read_knowledge
 
+    check_distinct(
+        {"--kb": args.kb}, {"FILE": args.file}, why="a knowledge base is never imported into itself"
+    )
     incoming = read_knowledge(args.file)  # validated in memory first
     check_kb_path(args.kb)
     kb = open_kb(args.kb)
@@ -124,6 +128,11 @@ def cmd_kb_import(args: argparse.Namespace) -> int:
 def cmd_kb_merge(args: argparse.Namespace) -> int:
     from apprentice.knowledge.kb import open_kb, read_knowledge
 
+    check_distinct(
+        {"KB": args.kb},
+        {f"SOURCE {n}": s for n, s in enumerate(args.sources, 1)},
+        why="a knowledge base is never merged into itself",
+    )
     sources = [(Path(s).name, read_knowledge(s)) for s in args.sources]
     check_kb_path(args.kb)
     kb = open_kb(args.kb)

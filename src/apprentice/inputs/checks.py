@@ -12,7 +12,7 @@ from pathlib import Path
 
 from apprentice.errors import InputError
 
-__all__ = ["check_kb_path", "check_output_path"]
+__all__ = ["check_distinct", "check_kb_path", "check_output_path", "same_file"]
 
 
 def _parent(path: Path) -> Path:
@@ -71,3 +71,44 @@ def check_kb_path(path: str | Path | None) -> None:
             )
         return
     check_output_path(p, "knowledge base")
+
+
+def same_file(a: str | Path, b: str | Path) -> bool:
+    """Do ``a`` and ``b`` name one file (the same path, a link, or one resolved path)?"""
+    if str(a).startswith(("postgresql://", "postgres://")) or str(a) in ("", "-", ":memory:"):
+        return str(a) == str(b)
+    pa, pb = Path(a), Path(b)
+    try:
+        if pa.exists() and pb.exists():
+            return os.path.samefile(pa, pb)
+    except OSError:
+        pass
+    return pa.resolve() == pb.resolve()
+
+
+def check_distinct(
+    outputs: dict[str, str | Path | None],
+    inputs: dict[str, str | Path | None] | None = None,
+    *,
+    why: str = "a command never overwrites its own input",
+) -> None:
+    """No command overwrites its own input: each of ``outputs`` (flag -> path) is a file
+    of its own, different from every other output and every input (InputError naming
+    both flags). Inputs may repeat one another."""
+
+    def given(named: dict[str, str | Path | None]) -> list[tuple[str, str | Path]]:
+        return [
+            (flag, path)
+            for flag, path in named.items()
+            if path is not None and str(path) not in ("", "-")
+        ]
+
+    outs, ins = given(outputs), given(inputs or {})
+    for i, (flag_a, a) in enumerate(outs):
+        for flag_b, b in outs[i + 1 :] + ins:
+            if same_file(a, b):
+                raise InputError(
+                    f"{flag_a} and {flag_b} name the same file: {why}; give a different file",
+                    file=str(a),
+                    field=flag_a,
+                )

@@ -18,7 +18,7 @@ from typing import Any
 import yaml
 
 from apprentice.errors import InputError
-from apprentice.inputs.checks import check_kb_path, check_output_path
+from apprentice.inputs.checks import check_distinct, check_kb_path, check_output_path
 from apprentice.inputs.files import read_input_text
 from apprentice.jobs.options import JobOptions
 from apprentice.jobs.rollback import restore_on_refusal
@@ -61,7 +61,19 @@ def simulate(options: JobOptions) -> JobResult:
 
     if options.teacher is None:
         raise InputError("simulate needs a teacher file", field="--teacher")
-    # Validate everything before the knowledge base is touched.
+    # Validate everything before the knowledge base is touched. No output is an input.
+    check_distinct(
+        {
+            "--journal": options.journal,
+            "--kb": options.kb,
+            "--cache": options.cache,
+            "--log": options.log,
+        },
+        {
+            "--teacher": options.teacher,
+            **{f"SITE {n}": path for n, path in enumerate(options.sites, start=1)},
+        },
+    )
     sites = [load_site(path) for path in options.sites]
     teacher = load_teacher(options.teacher)
     check_sites_runnable(sites)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Collection, Iterable, Sequence
 from pathlib import Path
@@ -122,9 +123,30 @@ class KnowledgeBase:
         }
 
     def merge_from(self, other: KnowledgeBase, *, source: str | None = None) -> int:
-        """Sum ``other``'s counts into this KB and keep its provenance."""
+        """Sum ``other``'s counts into this KB and keep its provenance.
+
+        Idempotent by decision id: a decision this KB already counts (the same KB merged
+        again, a byte copy of it, a KB that merged ours before) is counted once, so its
+        line and its share of the mapping's count are left out. Returns how many
+        mappings gained counts.
+        """
         rows = list(other.store.rows())
         lines = list(other.store.provenance())
+        held: dict[tuple[str, str, str], int] = {}
+        fresh = []
+        for p in lines:
+            if p.decision_id and self.store.has_decision(p.decision_id):
+                key = (p.session, p.sda, p.action)
+                held[key] = held.get(key, 0) + 1
+            else:
+                fresh.append(p)
+        if held:
+            lines = fresh
+            rows = [
+                dataclasses.replace(r, count=r.count - held.get((r.session, r.sda, r.action), 0))
+                for r in rows
+            ]
+            rows = [r for r in rows if r.count > 0]
         if source is not None:
             lines = [
                 Provenance(

@@ -123,6 +123,8 @@ def teacher_from_mapping(data: Any, *, file: str, registry: Registry | None = No
     name = data.get("name", "co-worker")
     if not isinstance(name, str) or not name:
         raise InputError("expected a non-empty name", file=file, field="name")
+    if any(c < " " or c == "\x7f" for c in name):
+        raise InputError("the name contains a control character (a NUL?)", file=file, field="name")
     return Teacher(upper, MappingProxyType(first), MappingProxyType(operations), name, file)
 
 

@@ -51,7 +51,7 @@ def serve(
         return _error(
             f"the operator app needs the server extra: pip install 'apprentice[server]' ({exc})"
         )
-    from apprentice.inputs.checks import check_kb_path
+    from apprentice.inputs.checks import check_distinct, check_kb_path
     from apprentice.knowledge.kb import open_kb
     from apprentice.server.users import UserStore
     from apprentice.site.file import load_site
@@ -60,6 +60,12 @@ def serve(
     try:
         if options.kb is None:
             raise InputError("the operator app needs a knowledge base", field="--kb")
+        if not 0 <= port <= 65535:
+            raise InputError(f"{port} is not a TCP port (0 to 65535)", field="--port")
+        check_distinct(
+            {"--journal": options.journal, "--kb": options.kb, "--cache": options.cache},
+            {f"SITE {n}": path for n, path in enumerate(options.sites, start=1)},
+        )
         sites = [load_site(path) for path in options.sites]
         check_sites_runnable(sites)  # poses within reach, KB path usable: before opening it
         check_kb_path(options.kb)

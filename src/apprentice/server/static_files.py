@@ -53,8 +53,14 @@ class StaticFiles:
         cached = self._cache.get(path)
         if cached is not None:
             return cached
-        file = (self.root / path).resolve()
-        if not file.is_relative_to(self.root) or not file.is_file():
+        if "\x00" in path or len(path) > 1024:  # no such file can exist (a NUL: ValueError)
+            raise HTTPException(404, "Not Found")
+        try:
+            file = (self.root / path).resolve()
+            found = file.is_relative_to(self.root) and file.is_file()
+        except (OSError, ValueError):
+            found = False
+        if not found:
             raise HTTPException(404, "Not Found")
         body = file.read_bytes()
         suffix = file.suffix.lower()

@@ -117,6 +117,14 @@ class _Values:
             self.fail(f"expected text, got {_describe(value)}", component=component, field=field)
         if not value.strip():
             self.fail("must not be empty", component=component, field=field)
+        bad = next((c for c in value if (c < " " and c not in "\t\n\r") or c == "\x7f"), None)
+        if bad is not None:
+            # A NUL ends a C string: PostgreSQL, ROS 2 and IFC cannot store it.
+            self.fail(
+                f"contains the control character U+{ord(bad):04X} at offset {value.index(bad)}",
+                component=component,
+                field=field,
+            )
         return value
 
     def optional_text(self, value: object, *, component: str | None, field: str) -> str | None:
