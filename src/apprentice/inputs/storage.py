@@ -57,7 +57,7 @@ def cause_of(exc: sqlite3.Error, path: str | Path, what: str) -> str | None:
     ):
         return (
             f"{p}: the disk is full (ENOSPC) while writing {what}; free some space and "
-            "run the command again (nothing half-written was kept)"
+            "run the command again (a journaled job: `apprentice resume JOURNAL` goes on)"
         )
     if "locked" in text or "busy" in text:
         return (

@@ -17,6 +17,7 @@ journaled record of each step instead of the one it just made, so observers
 from __future__ import annotations
 
 import datetime as _dt
+import errno
 import hashlib
 import json
 import os
@@ -31,7 +32,12 @@ from typing import Any
 
 from apprentice.errors import ApprenticeError, InputError
 from apprentice.inputs.files import check_regular_file, read_input_text
-from apprentice.inputs.storage import describe_os_error, fsync_folder, raise_storage_error
+from apprentice.inputs.storage import (
+    StorageError,
+    describe_os_error,
+    fsync_folder,
+    raise_storage_error,
+)
 from apprentice.sequencing.events import DecisionCancelled, PlanProposed
 from apprentice.sequencing.session import Session, StepRecord
 
@@ -105,6 +111,25 @@ def _is_kb(path: Path) -> bool:
     return "knowledge" in names and "steps" not in names
 
 
+def _remove_stale_copies(path: Path) -> None:
+    """Remove the half-made journals of creators that died (kill -9) before renaming
+    (and any of this process's own: it is about to write a new one)."""
+    for stray in path.parent.glob(f".{path.name}.creating-*"):
+        tail = stray.name.rsplit("creating-", 1)[1]
+        digits = tail[: len(tail) - len(tail.lstrip("0123456789"))]
+        alive = False
+        if digits and int(digits) != os.getpid():
+            try:
+                os.kill(int(digits), 0)
+                alive = True
+            except ProcessLookupError:
+                alive = False
+            except OSError:  # another user's live process
+                alive = True
+        if not alive:
+            stray.unlink(missing_ok=True)
+
+
 def _write_atomically(
     path: Path, meta: Mapping[str, Any], sites: Sequence[tuple[Any, ...]]
 ) -> None:
@@ -114,9 +139,8 @@ def _write_atomically(
     or a complete one, never a 0-byte or half-made file at ``path``.
     """
     tmp = path.with_name(f".{path.name}.creating-{os.getpid()}")
+    _remove_stale_copies(path)
     try:
-        for suffix in ("", "-wal", "-shm", "-journal"):
-            Path(str(tmp) + suffix).unlink(missing_ok=True)
         db = sqlite3.connect(str(tmp), isolation_level=None)
         try:
             db.execute("PRAGMA journal_mode=DELETE")
@@ -141,6 +165,11 @@ def _write_atomically(
         raise_storage_error(exc, path, "the job journal")
         raise
     except OSError as exc:
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+            raise StorageError(
+                f"{path}: the disk is full ({describe_os_error(exc)}) while writing the job "
+                "journal; free some space and run the command again (no journal was left)"
+            ) from None
         raise InputError(
             f"cannot write the job journal ({describe_os_error(exc)})", file=str(path)
         ) from None
