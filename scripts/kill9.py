@@ -7,6 +7,10 @@ it finishes. The final report, KB (counts, order, provenance) and log must equal
 uninterrupted run's (times and decision ids aside, which name the job). Prints
 kills / ok / mismatch.
 
+In ``--creation`` of the trials (default a third) the first kill lands while the journal
+is being made (its temporary copy exists, before the rename): no journal may be left
+half-made, and where none is left the job never started, so `simulate` runs again.
+
     .venv/bin/python scripts/kill9.py --trials 50 --seed 1
 """
 
@@ -95,6 +99,36 @@ def _run_until(args: list[str], journal: Path, kill_at: int | None, rng: random.
     return False
 
 
+def _kill_during_creation(args: list[str], journal: Path, rng: random.Random) -> str:
+    """Start ``args`` and SIGKILL it while it makes ``journal``. Returns what was hit:
+    ``creating`` (the temporary copy existed), ``before`` or ``after`` (the journal
+    already stood), or ``finished`` (it ended first)."""
+    process = subprocess.Popen(
+        args, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT
+    )
+    pattern = f".{journal.name}.creating-*"
+    hit = "before"
+    started = time.perf_counter()
+    while process.poll() is None:
+        if any(journal.parent.glob(pattern)):
+            hit = "creating"
+            time.sleep(rng.uniform(0.0, 0.003))
+            break
+        if journal.exists():
+            hit = "after"
+            break
+        if time.perf_counter() - started > 60:
+            break
+        time.sleep(0.0002)
+    if process.poll() is not None:
+        return "finished"
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    if hit == "creating" and journal.exists():
+        hit = "after"  # the rename won the race
+    return hit
+
+
 def kb_state(path: Path) -> dict[str, Any]:
     from apprentice.knowledge.kb import read_knowledge
 
@@ -139,18 +173,38 @@ def run_job(folder: Path, sites: list[Path]) -> tuple[dict[str, Any], Path, Path
     return json.loads(out.stdout), kb, log
 
 
+#: What the kills during journal creation hit (see _kill_during_creation).
+CREATION_HITS: dict[str, int] = {}
+
+
 def killed_job(
-    folder: Path, sites: list[Path], total: int, rng: random.Random, kills: int
+    folder: Path,
+    sites: list[Path],
+    total: int,
+    rng: random.Random,
+    kills: int,
+    creation: bool = False,
 ) -> tuple[dict[str, Any], Path, Path, int]:
-    """The same job, killed ``kills`` times at random steps; returns the final report."""
+    """The same job, killed ``kills`` times at random steps (with ``creation``, first
+    once while its journal is made); returns the final report."""
     kb, log, journal = folder / "kb.sqlite", folder / "log.jsonl", folder / "job.journal"
     points = sorted(rng.randint(1, total - 1) for _ in range(kills))
     done = 0
     simulate = [*COMMAND, "simulate", *map(str, sites), "--teacher", str(TEACHER)]
     simulate += ["--kb", str(kb), "--log", str(log), "--journal", str(journal), "--json"]
     simulate += SIMULATE_EXTRA
+    start = simulate
+    if creation:
+        hit = _kill_during_creation(simulate, journal, rng)
+        CREATION_HITS[hit] = CREATION_HITS.get(hit, 0) + 1
+        done += hit != "finished"
+        if journal.exists():
+            journal_steps(journal)  # a whole journal (a half-made one fails resume below)
+            start = [*COMMAND, "resume", str(journal), "--json"]
+        elif any(folder.glob(f".{journal.name}.creating-*")) and hit != "creating":
+            raise RuntimeError(f"a half-made journal was left in {folder}")
     first = points[0] if points else None
-    if _run_until(simulate, journal, first, rng):
+    if _run_until(start, journal, first, rng):
         done += 1
     for point in points[1:]:
         if _run_until([*COMMAND, "resume", str(journal), "--json"], journal, point, rng):
@@ -166,9 +220,15 @@ def killed_job(
 
 
 def trial(
-    folder: Path, sites: list[Path], reference: tuple[Any, ...], rng: random.Random, kills: int
+    folder: Path,
+    sites: list[Path],
+    reference: tuple[Any, ...],
+    rng: random.Random,
+    kills: int,
+    creation: bool = False,
 ) -> tuple[int, bool, str]:
-    report, kb, log, done = killed_job(folder, sites, reference[0]["total"]["steps"], rng, kills)
+    total = reference[0]["total"]["steps"]
+    report, kb, log, done = killed_job(folder, sites, total, rng, kills, creation)
     problems = []
     if report != reference[0]:
         problems.append("report")
@@ -186,6 +246,12 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--dir", type=Path, default=None, help="work folder (default: a temp)")
     parser.add_argument("--twin", choices=("kinematic", "mujoco"), default="kinematic")
+    parser.add_argument(
+        "--creation",
+        type=float,
+        default=1 / 3,
+        help="share of trials whose first kill lands while the journal is made",
+    )
     args = parser.parse_args()
     SIMULATE_EXTRA[:] = ["--twin", args.twin]
     import tempfile
@@ -205,7 +271,13 @@ def main() -> int:
         for number in range(args.trials):
             folder = base / f"trial-{number}"
             folder.mkdir(exist_ok=True)
-            done, same, why = trial(folder, sites, reference, rng, args.kills_per_trial)
+            creation = rng.random() < args.creation
+            try:
+                done, same, why = trial(
+                    folder, sites, reference, rng, args.kills_per_trial, creation
+                )
+            except (RuntimeError, subprocess.CalledProcessError) as exc:
+                done, same, why = 0, False, f"a command failed: {exc}"
             kills += done
             if same:
                 ok += 1
@@ -214,6 +286,8 @@ def main() -> int:
                 print(f"trial {number}: mismatch in {why} ({folder})", file=sys.stderr)
         elapsed = time.perf_counter() - started
     print(f"five-site job on the {args.twin} twin: {report['total']['steps']} steps per run")
+    hits = ", ".join(f"{k} {v}" for k, v in sorted(CREATION_HITS.items()))
+    print(f"kills aimed at journal creation: {sum(CREATION_HITS.values())} ({hits or 'none'})")
     print(f"trials {args.trials}  kills {kills}  ok {ok}  mismatch {mismatch}  ({elapsed:.1f} s)")
     return 0 if mismatch == 0 else 1
 
