@@ -74,6 +74,59 @@ def migrate_to_ifc4(model: Any) -> Any:
     return new
 
 
+# --------------------------------------------------------------------------- placements
+#: The longest PlacementRelTo chain read (a building nests a handful: site, building,
+#: storey, wall, member); deeper is a malformed or hostile file, refused by name.
+MAX_PLACEMENT_DEPTH = 256
+
+
+def _products_of(model: Any, placement: Any) -> str:
+    try:
+        users = [e for e in model.get_inverse(placement) if e.is_a("IfcProduct")]
+    except Exception:
+        users = []
+    return f" (placement of {entity_label(users[0])})" if users else ""
+
+
+def check_placement_graph(model: Any, source: str | None = None) -> None:
+    """Every IfcObjectPlacement's PlacementRelTo chain ends, within
+    :data:`MAX_PLACEMENT_DEPTH` steps; a cycle is refused with its entity ids.
+    Iterative and memoised: each placement is visited once, however the file nests."""
+    depth: dict[int, int] = {}
+    for start in model.by_type("IfcObjectPlacement"):
+        path: list[Any] = []
+        on_path: dict[int, int] = {}
+        current = start
+        while current is not None and current.id() not in depth:
+            number = current.id()
+            if number in on_path:
+                cycle = [f"#{p.id()}" for p in path[on_path[number] :]] + [f"#{number}"]
+                raise InputError(
+                    f"placement cycle: {' -> '.join(cycle)} (each PlacementRelTo the next)"
+                    f"{_products_of(model, current)}",
+                    file=source,
+                    component=f"#{number}",
+                    field="PlacementRelTo",
+                )
+            on_path[number] = len(path)
+            path.append(current)
+            if len(path) > MAX_PLACEMENT_DEPTH:
+                break
+            current = getattr(current, "PlacementRelTo", None)
+        base = 0 if current is None or current.id() not in depth else depth[current.id()]
+        for placement in reversed(path):
+            base += 1
+            depth[placement.id()] = base
+        if base > MAX_PLACEMENT_DEPTH:
+            raise InputError(
+                f"placement chain deeper than {MAX_PLACEMENT_DEPTH} (PlacementRelTo from "
+                f"#{start.id()}){_products_of(model, start)}",
+                file=source,
+                component=f"#{start.id()}",
+                field="PlacementRelTo",
+            )
+
+
 def open_ifc(path: str | Path, notes: list[str] | None = None) -> Any:
     """Open an IFC file: IFC4 / IFC4X3 as they are, IFC2X3 migrated to IFC4 in memory.
 
@@ -111,6 +164,7 @@ def open_ifc(path: str | Path, notes: list[str] | None = None) -> Any:
             field="FILE_SCHEMA",
             valid=readable,
         )
+    check_placement_graph(model, source)  # a cycle would recurse for ever: refused first
     if family in MIGRATED_SCHEMAS:
         try:
             model = migrate_to_ifc4(model)

@@ -129,6 +129,24 @@ STRUCTURE_CLASSES: tuple[str, ...] = (
 )
 
 
+def _check_every_fastener(ctx: _Context, model: Any, components: Mapping[int, Any]) -> None:
+    """Every fastener of a robot-ready IFC is an operation instance of the job: one that
+    neither carries ``RBT_Table9`` nor joins a component (its property-set relation was
+    lost) would silently drop a nail from the job, so it is refused, named."""
+    for cls in ("IfcMechanicalFastener", "IfcFastener"):
+        for fastener in model.by_type(cls, include_subtypes=False):
+            if fastener.id() in components or PSET_OBSTACLE in ctx.psets.get(fastener.id(), {}):
+                continue
+            ctx.fail(
+                f"this fastener carries no {PSET_TABLE9} property set and joins no component, "
+                "so the job would go on without it (an IfcRelDefinesByProperties lost?); "
+                f"give it {PSET_TABLE9} (Family, Parents, Methods) or an "
+                "IfcRelConnectsWithRealizingElements",
+                fastener,
+                PSET_TABLE9,
+            )
+
+
 def site_from_ifc(model: Any, *, source: str, registry: Registry | None = None) -> Site:
     """Build a :class:`Site` from an opened IFC model (see the module docstring)."""
     registry = registry if registry is not None else default_registry()
@@ -174,6 +192,8 @@ def site_from_ifc(model: Any, *, source: str, registry: Registry | None = None) 
             continue
         if any(e is not None and e.id() in by_entity for e in joined):
             add(model.by_id(entity_id), {})
+    if elements:
+        _check_every_fastener(ctx, model, by_entity)
     if not elements:
         raise InputError(
             f"no element carries the property set {PSET_TABLE9}: this IFC is not robot-ready "
