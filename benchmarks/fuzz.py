@@ -14,10 +14,19 @@ already holds knowledge, and sorts the outcome:
     hangs            over the time limit per case (default 120 s; bim validate runs
                      IfcOpenShell's EXPRESS rules, seconds of CPU per file)
     KB changed       refused, yet the KB (or another file) changed
+    data lost        accepted, yet the KB lost counts or provenance, a merge of its own
+                     copy changed it, or bim import wrote a site that does not load
 
-The goal is 0 crashed, 0 hangs and 0 KB changed. Choices come from a seeded
-``random.Random`` (``--seed``), so a run is reproducible; failing cases are written to
-``--keep DIR`` with their command line. Timings are wall-clock on a shared machine.
+A share of the cases (``--cli-share``, default 5 %) runs the real command line in a
+subprocess, killed after the time limit (``tests/fuzzing_cli.py``): the slow paths
+(``bim validate`` with EXPRESS rules, ``simulate --twin mujoco``) and hostile inputs
+(FIFOs and devices as inputs, the KB as its own input or output, a KB as a journal,
+``serve --port 99999``). Every failing case is kept in ``--corpus`` (default
+``tests/fuzz_corpus/``), which ``tests/test_fuzz_corpus.py`` replays for ever after.
+
+The goal is 0 crashed, 0 hangs, 0 KB changed and 0 data lost. Choices come from a
+seeded ``random.Random`` (``--seed``), so a run is reproducible. Timings are wall-clock
+on a shared machine.
 
     python benchmarks/fuzz.py                 # 10,000 cases
     python benchmarks/fuzz.py --cases 500 --seed 7 --json
@@ -37,8 +46,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 import fuzzing  # found through the path above
+import fuzzing_cli
 
-OUTCOMES = ("refused", "accepted", "fault", "crashed", "hang", "kb_changed")
+OUTCOMES = ("refused", "accepted", "fault", "crashed", "hang", "kb_changed", "data_lost")
 LABELS = {
     "refused": "refused cleanly",
     "accepted": "accepted",
@@ -46,7 +56,9 @@ LABELS = {
     "crashed": "crashed",
     "hang": "hangs",
     "kb_changed": "KB changed",
+    "data_lost": "data lost",
 }
+ALL_KINDS = (*fuzzing.KINDS, *fuzzing_cli.CLI_KINDS)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -54,27 +66,46 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cases", type=int, default=10_000)
     parser.add_argument("--seed", type=int, default=2023)
     parser.add_argument("--timeout", type=float, default=120.0, help="seconds per case")
-    parser.add_argument("--keep", type=Path, help="write failing cases here")
+    parser.add_argument("--keep", type=Path, help="also write failing cases here, readable")
+    parser.add_argument(
+        "--cli-share",
+        type=float,
+        default=0.05,
+        help="share of cases run as the real CLI in a subprocess (slow paths, hostile inputs)",
+    )
+    parser.add_argument(
+        "--corpus", type=Path, default=fuzzing_cli.CORPUS, help="keep every failing case here"
+    )
+    parser.add_argument("--no-corpus", action="store_true", help="do not add to the corpus")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
 
     rng = random.Random(args.seed)
     chooser = fuzzing.RandomChooser(rng)
     totals: collections.Counter[str] = collections.Counter()
-    by_kind: dict[str, collections.Counter[str]] = {k: collections.Counter() for k in fuzzing.KINDS}
-    seconds: dict[str, list[float]] = {k: [] for k in fuzzing.KINDS}
+    by_kind: dict[str, collections.Counter[str]] = {k: collections.Counter() for k in ALL_KINDS}
+    seconds: dict[str, list[float]] = {k: [] for k in ALL_KINDS}
     failures: list[fuzzing.Result] = []
     started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="apprentice-fuzz-") as root:
         seeds = fuzzing.make_seeds(Path(root))
         for index in range(args.cases):
-            case = fuzzing.make_case(chooser, seeds)
+            if rng.random() < args.cli_share:
+                kind = fuzzing.pick(chooser, fuzzing_cli.CLI_KINDS)
+                if kind == "special":
+                    case = fuzzing_cli.special_case(chooser)
+                else:
+                    case = fuzzing_cli.slow_case(chooser, seeds, kind)
+            else:
+                case = fuzzing.make_case(chooser, seeds)
             result = fuzzing.run_case(case, seeds, timeout=args.timeout)
             totals[result.outcome] += 1
             by_kind[case.kind][result.outcome] += 1
             seconds[case.kind].append(result.seconds)
             if not result.ok:
                 failures.append(result)
+                if not args.no_corpus:
+                    fuzzing_cli.save_case(case, result, args.corpus)
                 if args.keep is not None:
                     folder = args.keep / f"case-{index:05d}-{result.outcome}"
                     folder.mkdir(parents=True, exist_ok=True)
@@ -98,6 +129,8 @@ def main(argv: list[str] | None = None) -> int:
         "crashed": totals["crashed"],
         "hangs": totals["hang"],
         "kb_changed": totals["kb_changed"],
+        "data_lost": totals["data_lost"],
+        "real_cli_cases": sum(sum(by_kind[k].values()) for k in fuzzing_cli.CLI_KINDS),
         "seconds": round(elapsed, 1),
         "slowest_case_seconds": round(max((t for v in seconds.values() for t in v), default=0), 1),
         "seed": args.seed,
@@ -121,18 +154,18 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  {LABELS[outcome]:<16} {totals[outcome]:>6}")
         print()
         header = "".join(f"{LABELS[o]:>17}" for o in OUTCOMES)
-        print(f"  {'input':<11}{'tried':>7}{header}{'median ms':>11}")
-        for kind in fuzzing.KINDS:
+        print(f"  {'input':<13}{'tried':>7}{header}{'median ms':>11}")
+        for kind in ALL_KINDS:
             counts = by_kind[kind]
             times = sorted(seconds[kind])
             median = 1000 * times[len(times) // 2] if times else 0.0
             cells = "".join(f"{counts[o]:>17}" for o in OUTCOMES)
-            print(f"  {kind:<11}{sum(counts.values()):>7}{cells}{median:>11.0f}")
+            print(f"  {kind:<13}{sum(counts.values()):>7}{cells}{median:>11.0f}")
         slowest = max((t for ts in seconds.values() for t in ts), default=0.0)
         print(f"\n  slowest case {slowest:.1f} s (limit {args.timeout:.0f} s)")
         for failure in failures[:20]:
             print(f"  FAILED {failure.outcome}: {failure.case.description}: {failure.reason[:200]}")
-    bad = totals["crashed"] + totals["hang"] + totals["kb_changed"]
+    bad = totals["crashed"] + totals["hang"] + totals["kb_changed"] + totals["data_lost"]
     return 0 if bad == 0 else 1
 
 

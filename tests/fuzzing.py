@@ -16,8 +16,11 @@ copy of a knowledge base that already holds knowledge, and classifies the result
 ``accepted`` (exit 0), ``refused`` (exit 2, one line, nothing changed), ``fault``
 (exit 1, one line), or a failure: ``crashed`` (a traceback, exit 70 or any other
 status, a multi-line or missing message, no JSON error object under ``--json``),
-``hang`` (over the time limit) and ``kb_changed`` (refused, yet the KB or another
-file changed).
+``hang`` (over the time limit), ``kb_changed`` (refused, yet the KB or another
+file changed) and ``data_lost`` (accepted, yet the KB lost counts or provenance, a
+merge of its own copy changed it, or ``bim import`` wrote a site that does not load).
+:mod:`fuzzing_cli` runs cases as the real CLI in a subprocess (the slow paths) and
+keeps the corpus of failing inputs.
 """
 
 from __future__ import annotations
@@ -28,11 +31,6 @@ import io
 import json
 import random
 import re
-import shutil
-import signal
-import tempfile
-import time
-import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -332,6 +330,11 @@ class Case:
     content: bytes
     suffix: str
     description: str
+    #: What stands at {input} instead of ``content`` (see fuzzing_cli.SPECIAL_INPUTS):
+    #: "fifo", a device path, "kb" (the KB itself), "kb-copy" (a byte copy of it).
+    special: str = ""
+    #: Run as the real CLI in a subprocess with a hard time limit (fuzzing_cli.run_cli).
+    slow: bool = False
 
 
 @dataclass
@@ -450,127 +453,7 @@ def make_case(chooser: Chooser, seeds: Seeds, kind: str | None = None) -> Case:
     return Case("paths", argv, content, ".sqlite", f"paths #{variant}")
 
 
-# --------------------------------------------------------------------------- running
-@dataclass
-class Result:
-    case: Case
-    outcome: str  # accepted | refused | fault | crashed | hang | kb_changed
-    exit: int | None
-    stderr: str
-    stdout: str
-    seconds: float
-    reason: str = ""
+# The running half lives in fuzzing_run.py (re-exported here for the tests and benchmark).
+from fuzzing_run import Result, run_case  # noqa: E402
 
-    @property
-    def ok(self) -> bool:
-        return self.outcome in ("accepted", "refused", "fault")
-
-
-class _Timeout(KeyboardInterrupt):
-    """Raised by the alarm: a KeyboardInterrupt, so nothing in apprentice swallows it."""
-
-
-def _snapshot(folder: Path) -> dict[str, bytes]:
-    return {
-        str(p.relative_to(folder)): (p.read_bytes() if p.is_file() else b"<dir>")
-        for p in sorted(folder.rglob("*"))
-    }
-
-
-def _json_error(stdout: str, argv: list[str]) -> bool:
-    """Whether stdout ends with the JSON error object (bim validate: its report)."""
-    lines = stdout.strip().splitlines()
-    if not lines:
-        return False
-    try:
-        data = json.loads(lines[-1])
-    except ValueError:
-        return False
-    if not isinstance(data, dict):
-        return False
-    if argv[:2] == ["bim", "validate"] and data.get("valid") is False:
-        return True  # its report names the problems
-    return isinstance(data.get("error"), dict)
-
-
-def run_case(case: Case, seeds: Seeds, *, timeout: float = 120.0) -> Result:
-    """Run one case in a fresh folder; classify what happened."""
-    from apprentice.cli import main
-
-    folder = Path(tempfile.mkdtemp(prefix="fuzz-", dir=seeds.root))
-    try:
-        source = folder / f"input{case.suffix}"
-        source.write_bytes(case.content)
-        kb = folder / "kb.sqlite"
-        assert seeds.kb is not None
-        shutil.copyfile(seeds.kb, kb)
-        values = {
-            "input": str(source),
-            "kb": str(kb),
-            "log": str(folder / "log.jsonl"),
-            "out": str(folder / "out.yaml"),
-            "teacher": str(TEACHER),
-            "dir": str(folder),
-        }
-        argv = [part.format(**values) for part in case.argv_template]
-        before = _snapshot(folder)
-        out, err = io.StringIO(), io.StringIO()
-        fired = False
-
-        def alarm(_signum: int, _frame: Any) -> None:
-            nonlocal fired
-            fired = True
-            raise _Timeout()
-
-        previous = signal.signal(signal.SIGALRM, alarm)
-        signal.setitimer(signal.ITIMER_REAL, timeout)
-        started = time.perf_counter()
-        code: int | None = None
-        escaped = ""
-        try:
-            with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-                code = main(argv)
-        except SystemExit as exc:  # argparse
-            code = exc.code if isinstance(exc.code, int) else 2
-        except _Timeout:
-            fired = True
-        except BaseException:
-            escaped = traceback.format_exc()
-        finally:
-            signal.setitimer(signal.ITIMER_REAL, 0)
-            signal.signal(signal.SIGALRM, previous)
-        seconds = time.perf_counter() - started
-        stdout, stderr = out.getvalue(), err.getvalue()
-
-        def result(outcome: str, reason: str = "") -> Result:
-            return Result(case, outcome, code, stderr, stdout, seconds, reason)
-
-        if fired or code == 130:
-            return result("hang", f"over {timeout} s")
-        if escaped:
-            return result("crashed", escaped.strip().splitlines()[-1])
-        if "Traceback" in stderr or "Traceback" in stdout:
-            return result("crashed", "traceback printed")
-        if code not in (0, 1, 2):
-            return result("crashed", f"exit status {code}: {stderr.strip()[:300]}")
-        if code != 0:
-            lines = [line for line in stderr.splitlines() if line.strip()]
-            # bim validate lists every problem it found, one line each
-            most = 1 if argv[:2] != ["bim", "validate"] else 50
-            if not 1 <= len(lines) <= most or any(len(line) > 600 for line in lines):
-                return result("crashed", f"{len(lines)} lines on stderr: {stderr[:300]!r}")
-            if "--json" in argv and not _json_error(stdout, argv):
-                return result("crashed", f"no JSON error object on stdout: {stdout[:200]!r}")
-        if code == 2:
-            after = _snapshot(folder)
-            if after != before:
-                changed = sorted(
-                    k for k in set(before) | set(after) if before.get(k) != after.get(k)
-                )
-                return result("kb_changed", f"changed on refusal: {', '.join(changed)}")
-            return result("refused")
-        if code == 1:
-            return result("fault")
-        return result("accepted")
-    finally:
-        shutil.rmtree(folder, ignore_errors=True)
+__all__ = ["Case", "Result", "Seeds", "make_case", "make_seeds", "run_case"]

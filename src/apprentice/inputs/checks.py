@@ -12,7 +12,13 @@ from pathlib import Path
 
 from apprentice.errors import InputError
 
-__all__ = ["check_distinct", "check_kb_path", "check_output_path", "same_file"]
+__all__ = [
+    "check_distinct",
+    "check_kb_path",
+    "check_log_path",
+    "check_output_path",
+    "same_file",
+]
 
 
 def _parent(path: Path) -> Path:
@@ -112,3 +118,25 @@ def check_distinct(
                     file=str(a),
                     field=flag_a,
                 )
+
+
+def check_log_path(path: str | Path | None) -> None:
+    """A JSON Lines log is appended to: it may not exist yet, or hold a log, but never be
+    a SQLite file (a knowledge base or a journal named by mistake) or a non-regular file."""
+    check_output_path(path, "log")
+    if path is None or str(path) in ("", "-"):
+        return
+    p = Path(path)
+    if not p.exists():
+        return
+    if not p.is_file():
+        raise InputError("the log is not a regular file", file=str(p))
+    with p.open("rb") as handle:
+        head = handle.read(16)
+    if head.startswith(b"SQLite format 3"):
+        raise InputError(
+            "a SQLite file (a knowledge base or a journal?), not a log: appending to it "
+            "would damage it; give a new file",
+            file=str(p),
+            field="--log",
+        )

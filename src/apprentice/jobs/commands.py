@@ -18,7 +18,11 @@ from typing import Any
 import yaml
 
 from apprentice.errors import InputError
-from apprentice.inputs.checks import check_distinct, check_kb_path, check_output_path
+from apprentice.inputs.checks import (
+    check_distinct,
+    check_kb_path,
+    check_log_path,
+)
 from apprentice.inputs.files import read_input_text
 from apprentice.jobs.options import JobOptions
 from apprentice.jobs.rollback import restore_on_refusal
@@ -78,7 +82,7 @@ def simulate(options: JobOptions) -> JobResult:
     teacher = load_teacher(options.teacher)
     check_sites_runnable(sites)
     check_teacher_covers(teacher, sites)  # an incomplete teacher is refused up front
-    check_output_path(options.log, "log")
+    check_log_path(options.log)
     if options.sensing:  # the MuJoCo twin's pose sensing (truth | markers)
         os.environ["APPRENTICE_SENSING"] = options.sensing
     check_kb_path(options.kb)
