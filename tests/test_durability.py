@@ -321,3 +321,21 @@ def test_a_full_sqlite_file_is_not_called_a_bad_file(tmp_path: Path) -> None:
     cause = cause_of(full.value, path, "the knowledge base")
     assert cause is not None and "disk is full (ENOSPC)" in cause
     db.close()
+
+
+def test_enospc_anywhere_is_a_full_disk_not_bad_input() -> None:
+    import errno
+
+    from apprentice.errors.rendering import report_of
+
+    full = report_of(OSError(errno.ENOSPC, "No space left on device", "log.jsonl"))
+    assert full.exit == 1 and full.kind == "fault"
+    assert "disk is full" in full.message and "ENOSPC" in full.message
+    denied = report_of(OSError(errno.EACCES, "Permission denied", "log.jsonl"))
+    assert denied.exit == 2  # a path the user can fix is still bad input
+    sqlite_full = report_of(sqlite3.OperationalError("database or disk is full"))
+    assert sqlite_full.exit == 1 and "disk is full" in sqlite_full.message
+    assert "knowledge base" not in sqlite_full.message
+    twice = report_of(sqlite3.IntegrityError("UNIQUE constraint failed: meta.key"))
+    assert twice.exit == 1 and "another process" in twice.message
+    assert "not a valid SQLite" not in twice.message

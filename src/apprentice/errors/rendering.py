@@ -24,6 +24,7 @@ are cut, and the whole line is capped at :data:`MAX_LINE` characters.
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import os
 import re
@@ -160,6 +161,16 @@ def report_of(error: BaseException) -> ErrorReport:
             ),
             EXIT_INPUT,
             "input",
+        )
+    if isinstance(error, OSError) and error.errno in (errno.ENOSPC, errno.EDQUOT):
+        where = "" if error.filename is None else f"{error.filename}: "
+        return ErrorReport(
+            shorten(
+                f"{where}the disk is full ({error.strerror or 'ENOSPC'}, ENOSPC); free some space "
+                "and run the command again (a journaled job: `apprentice resume JOURNAL`)"
+            ),
+            EXIT_FAULT,
+            "fault",
         )
     if isinstance(error, OSError) and (error.filename is not None or error.strerror):
         name = None if error.filename is None else str(error.filename)
