@@ -64,7 +64,8 @@ def test_kill_9_at_random_moments_then_resume_equals_an_uninterrupted_run(
     for trial in range(2):
         folder = tmp_path / f"trial-{trial}"
         folder.mkdir()
-        done, same, why = kill9.trial(folder, sites, expected, rng, kills=2)
+        # the first trial's first kill lands while the journal is made
+        done, same, why = kill9.trial(folder, sites, expected, rng, kills=2, creation=trial == 0)
         assert same, why
         kills += done
     assert kills >= 3  # the harness really killed the jobs it compared
