@@ -64,6 +64,13 @@ def register(sub: Any) -> None:
         help="the job's knowledge base again, e.g. a postgresql:// URL with the password the "
         "journal never keeps (or use PGPASSWORD, ~/.pgpass or a service file)",
     )
+    p.add_argument(
+        "--retry",
+        action="store_true",
+        help="the job stopped on a fault (its failure watch) and the cause is fixed: the "
+        "watch starts afresh from the last committed step (a simulated cell's injected "
+        "faults are repaired)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     add_robot_flag(p)
     p.set_defaults(func=cmd_resume)
@@ -108,7 +115,9 @@ def cmd_resume(args: argparse.Namespace) -> int:
 
     if args.robot is not None:
         check_robot_name(args.robot)
-    result = resume(args.journal, teacher=args.teacher, kb=args.kb, robot=args.robot)
+    result = resume(
+        args.journal, teacher=args.teacher, kb=args.kb, robot=args.robot, retry=args.retry
+    )
     print_report(result.report(supervision=True), as_json=args.json)
     return 0
 

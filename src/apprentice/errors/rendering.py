@@ -24,6 +24,7 @@ are cut, and the whole line is capped at :data:`MAX_LINE` characters.
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import os
 import re
@@ -124,7 +125,26 @@ def report_of(error: BaseException) -> ErrorReport:
     if isinstance(error, ApprenticeError):
         return ErrorReport(shorten(str(error)), EXIT_FAULT, "fault")
     if isinstance(error, sqlite3.OperationalError):  # locked, disk full: the run's fault
-        return ErrorReport(shorten(f"knowledge base: {error}"), EXIT_FAULT, "fault")
+        text = str(error).lower()
+        if "disk is full" in text:
+            message = (
+                f"the disk is full (ENOSPC: {error}); free some space and run the command "
+                "again (a journaled job: `apprentice resume JOURNAL` goes on)"
+            )
+        elif "locked" in text or "busy" in text:
+            message = f"another process holds the database ({error}); wait for it or stop it"
+        else:
+            message = f"knowledge base: {error}"
+        return ErrorReport(shorten(message), EXIT_FAULT, "fault")
+    if isinstance(error, sqlite3.IntegrityError):  # two writers at once, not a bad file
+        return ErrorReport(
+            shorten(
+                f"another process changed the database at the same moment ({error}); "
+                "the file is not damaged: run the command again"
+            ),
+            EXIT_FAULT,
+            "fault",
+        )
     if isinstance(error, sqlite3.DatabaseError):  # "file is not a database", malformed image
         return ErrorReport(
             shorten(f"knowledge base is not a valid SQLite file ({error})"), EXIT_INPUT, "input"
@@ -143,6 +163,16 @@ def report_of(error: BaseException) -> ErrorReport:
             ),
             EXIT_INPUT,
             "input",
+        )
+    if isinstance(error, OSError) and error.errno in (errno.ENOSPC, errno.EDQUOT):
+        where = "" if error.filename is None else f"{error.filename}: "
+        return ErrorReport(
+            shorten(
+                f"{where}the disk is full ({error.strerror or 'ENOSPC'}, ENOSPC); free some space "
+                "and run the command again (a journaled job: `apprentice resume JOURNAL`)"
+            ),
+            EXIT_FAULT,
+            "fault",
         )
     if isinstance(error, OSError) and (error.filename is not None or error.strerror):
         name = None if error.filename is None else str(error.filename)

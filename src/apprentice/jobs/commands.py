@@ -19,7 +19,12 @@ import yaml
 
 from apprentice.errors import InputError
 from apprentice.errors.secrets import is_url
-from apprentice.inputs.checks import check_kb_path, check_output_path
+from apprentice.inputs.checks import (
+    check_distinct,
+    check_kb_path,
+    check_log_path,
+)
+from apprentice.inputs.files import read_input_text
 from apprentice.jobs.options import JobOptions
 from apprentice.jobs.rollback import restore_on_refusal
 from apprentice.jobs.run import JobResult
@@ -61,12 +66,24 @@ def simulate(options: JobOptions) -> JobResult:
 
     if options.teacher is None:
         raise InputError("simulate needs a teacher file", field="--teacher")
-    # Validate everything before the knowledge base is touched.
+    # Validate everything before the knowledge base is touched. No output is an input.
+    check_distinct(
+        {
+            "--journal": options.journal,
+            "--kb": options.kb,
+            "--cache": options.cache,
+            "--log": options.log,
+        },
+        {
+            "--teacher": options.teacher,
+            **{f"SITE {n}": path for n, path in enumerate(options.sites, start=1)},
+        },
+    )
     sites = [load_site(path) for path in options.sites]
     teacher = load_teacher(options.teacher)
     check_sites_runnable(sites)
     check_teacher_covers(teacher, sites)  # an incomplete teacher is refused up front
-    check_output_path(options.log, "log")
+    check_log_path(options.log)
     if options.sensing:  # the MuJoCo twin's pose sensing (truth | markers)
         os.environ["APPRENTICE_SENSING"] = options.sensing
     check_kb_path(options.kb)
@@ -165,15 +182,23 @@ def resume(
     teacher: str | None = None,
     kb: str | None = None,
     robot: str | None = None,
+    retry: bool = False,
 ) -> JobResult:
     """Go on with the job of ``journal_path`` after any stop (``teacher`` replaces the
     journaled teacher file, e.g. one that ran out of steps, corrected).
 
     ``kb`` names the journaled knowledge base again, e.g. with the password the journal
     never keeps (it must be the same database); ``robot`` replaces the journaled robot
-    name for the steps still to come."""
+    name for the steps still to come. ``retry``: the cause of a fault stop was fixed; the
+    failure watch starts afresh (and a simulated cell's injected faults are repaired)
+    from the last committed step."""
     from apprentice.jobs.journal import Journal
-    from apprentice.jobs.runner import check_resumable, repair_log, run_journaled_job
+    from apprentice.jobs.runner import (
+        check_resumable,
+        mark_retry,
+        repair_log,
+        run_journaled_job,
+    )
     from apprentice.knowledge.kb import open_kb
     from apprentice.sequencing.teacher import teacher_from_mapping
 
@@ -184,7 +209,7 @@ def resume(
         sites = _load_sites(journal.check_sites())
         if teacher:
             loaded = load_teacher(teacher)
-            text = Path(teacher).read_text(encoding="utf-8")
+            text = read_input_text(teacher, "teacher")
         else:
             assert spec.teacher_text is not None
             try:
@@ -200,6 +225,8 @@ def resume(
             raise InputError("the job's knowledge base cache folder is gone", file=spec.cache)
         if spec.log is not None:
             repair_log(spec.log, journal.steps(), int(journal.meta("log_offset", 0)))
+        if retry:
+            mark_retry(journal)
         if text is not None:  # every input checked: now the journal may change
             assert teacher is not None
             journal.set_meta("teacher", str(Path(teacher).resolve()))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Collection, Iterable, Sequence
 from pathlib import Path
@@ -123,9 +124,30 @@ class KnowledgeBase:
         }
 
     def merge_from(self, other: KnowledgeBase, *, source: str | None = None) -> int:
-        """Sum ``other``'s counts into this KB and keep its provenance."""
+        """Sum ``other``'s counts into this KB and keep its provenance.
+
+        Idempotent by decision id: a decision this KB already counts (the same KB merged
+        again, a byte copy of it, a KB that merged ours before) is counted once, so its
+        line and its share of the mapping's count are left out. Returns how many
+        mappings gained counts.
+        """
         rows = list(other.store.rows())
         lines = list(other.store.provenance())
+        held: dict[tuple[str, str, str], int] = {}
+        fresh = []
+        for p in lines:
+            if p.decision_id and self.store.has_decision(p.decision_id):
+                key = (p.session, p.sda, p.action)
+                held[key] = held.get(key, 0) + 1
+            else:
+                fresh.append(p)
+        if held:
+            lines = fresh
+            rows = [
+                dataclasses.replace(r, count=r.count - held.get((r.session, r.sda, r.action), 0))
+                for r in rows
+            ]
+            rows = [r for r in rows if r.count > 0]
         if source is not None:
             lines = [
                 Provenance(
@@ -253,16 +275,19 @@ def read_knowledge(path: str | Path) -> KnowledgeBase:
     """A KB from a JSON export or a SQLite file (opened read-only in effect: nothing written)."""
     if is_url(path):
         return open_kb(str(path))
+    from apprentice.inputs.files import check_regular_file, read_input_bytes
+    from apprentice.inputs.text import decode_utf8, yaml_problem
+
     p = Path(path)
     if not p.exists():
         raise InputError("file does not exist", file=str(p))
+    check_regular_file(p, "knowledge")  # /dev/zero, a FIFO: refused before reading
     with p.open("rb") as handle:
         head = handle.read(16)
     if head.startswith(b"SQLite format 3"):
         return _read_sqlite(p)
-    from apprentice.inputs.text import decode_utf8, yaml_problem
 
-    text = decode_utf8(p.read_bytes(), str(p))
+    text = decode_utf8(read_input_bytes(p, "knowledge export"), str(p))
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:

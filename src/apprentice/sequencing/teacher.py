@@ -123,18 +123,18 @@ def teacher_from_mapping(data: Any, *, file: str, registry: Registry | None = No
     name = data.get("name", "co-worker")
     if not isinstance(name, str) or not name:
         raise InputError("expected a non-empty name", file=file, field="name")
+    if any(c < " " or c == "\x7f" for c in name):
+        raise InputError("the name contains a control character (a NUL?)", file=file, field="name")
     return Teacher(upper, MappingProxyType(first), MappingProxyType(operations), name, file)
 
 
 def load_teacher(path: str | Path, registry: Registry | None = None) -> Teacher:
+    from apprentice.inputs.files import read_input_bytes
     from apprentice.inputs.text import decode_utf8, yaml_problem
     from apprentice.site.file import _Loader as site_yaml_loader
 
     p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise InputError(f"cannot read teacher file ({exc.strerror})", file=str(p)) from None
+    raw = read_input_bytes(p, "teacher")
     text = decode_utf8(raw, str(p))
     try:
         # The site file's loader: libyaml when present, duplicate keys refused.

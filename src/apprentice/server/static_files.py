@@ -59,8 +59,14 @@ class StaticFiles:
         cached = self._cache.get(key)
         if cached is not None:
             return cached
-        file = (self.root / key).resolve()
-        if not file.is_relative_to(self.root) or not file.is_file():
+        if "\x00" in path or len(path) > 1024:  # no such file can exist (a NUL: ValueError)
+            raise HTTPException(404, "Not Found")
+        try:
+            file = (self.root / key).resolve()
+            found = file.is_relative_to(self.root) and file.is_file()
+        except (OSError, ValueError):
+            found = False
+        if not found:
             raise HTTPException(404, "Not Found")
         key = file.relative_to(self.root).as_posix()
         with self._lock:
