@@ -151,7 +151,13 @@ def test_pause_and_stop_refuse_approvals_until_a_supervisor_resumes(tokens: Any)
     )
     assert r.status_code == 423 and "until a supervisor resumes" in r.json()["detail"]
     assert client.post("/api/resume", headers=_h(alice)).status_code == 403
-    assert client.post("/api/resume", headers=_h(sue)).status_code == 200
+    halt = _state(client, sue)["state"]["halt"]
+    assert client.post("/api/resume", headers=_h(sue)).status_code == 428  # which halt?
+    assert (
+        client.post(f"/api/resume?version={halt['version'] + 1}", headers=_h(sue)).status_code
+        == 409
+    )
+    assert client.post(f"/api/resume?version={halt['version']}", headers=_h(sue)).status_code == 200
     assert _state(client, alice)["state"]["halt"] is None
     assert (
         client.post(

@@ -143,6 +143,7 @@ class Job(JobControls, JobAnswers, JobViews):
         self.preview_plan: Plan | None = None
         self.previous_plans: dict[int, dict[str, Any]] = {}
         self.halt: dict[str, Any] | None = None
+        self.halt_seq = 0  # numbers the halts: a resume names the one it ends
         self.news: collections.deque[dict[str, Any]] = collections.deque(maxlen=NEWS_KEEP)
         self.news_seq = 0
         self.workpiece_steps: dict[tuple[int, str], int] = {}

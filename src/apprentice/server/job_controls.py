@@ -42,6 +42,7 @@ class JobControls:
     taken: collections.OrderedDict[int, _Taken]
     preview_plan: Plan | None
     halt: dict[str, Any] | None
+    halt_seq: int
     news: collections.deque[dict[str, Any]]
     news_seq: int
 
@@ -104,8 +105,18 @@ class JobControls:
             self._start_next()
 
     # -- pause, stop, resume ----------------------------------------------------------
-    def set_halt(self, user: User, state: Literal["paused", "stopped", "running"]) -> Snapshot:
-        """Pause or stop the job (no approval is accepted), or resume it (supervisors)."""
+    def set_halt(
+        self,
+        user: User,
+        state: Literal["paused", "stopped", "running"],
+        version: int | None = None,
+    ) -> Snapshot:
+        """Pause or stop the job (no approval is accepted), or resume it (supervisors).
+
+        Pause and Stop need nothing (they are always safe); a resume names the halt it
+        ends (``version``, the halt's number as shown): a Stop pressed after the Pause a
+        supervisor saw is not resumed by that supervisor's click (409).
+        """
         told = False
         twin = self.twin
         if state == "stopped" and twin is not None:
@@ -116,6 +127,19 @@ class JobControls:
             if state == "running":
                 if self.halt is None:
                     raise ActionError(409, "the job is running: nothing to resume")
+                shown = self.halt.get("version")
+                if version is None:
+                    raise ActionError(
+                        428, f'name the halt you resume (If-Match: "{shown}" or ?version=)'
+                    )
+                if version != shown:
+                    halt = self.halt
+                    raise ActionError(
+                        409,
+                        f"the job was {halt['state']} by {halt['by']} at {halt['time'][11:19]} "
+                        "after the halt you saw: look at it again",
+                        halt=halt,
+                    )
                 self.halt = None
                 if self.twin is not None:
                     self.twin.resume()
@@ -124,7 +148,9 @@ class JobControls:
                 log.info("%s (%s) resumed the job", user.name, user.role)
                 self._auto_current()
                 return self._bump()
+            self.halt_seq += 1
             self.halt = {
+                "version": self.halt_seq,
                 "state": state,
                 "by": user.name,
                 "role": user.role,

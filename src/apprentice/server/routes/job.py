@@ -12,7 +12,7 @@ from fastapi import FastAPI, Query
 from fastapi.responses import JSONResponse, Response
 
 from apprentice.server.access import AnyUser, Operator, Supervisor
-from apprentice.server.bodies import PolicyBody
+from apprentice.server.bodies import PolicyBody, Version
 from apprentice.server.hub import Hub
 from apprentice.server.job import Job
 from apprentice.server.job_types import ActionError, Snapshot
@@ -60,8 +60,8 @@ def register_job_routes(app: FastAPI, job: Job, hub: Hub) -> None:
         return await run_halt(hub, lambda: job.set_halt(user, "stopped"))
 
     @app.post("/api/resume", tags=["act"], summary="Resume after a pause or stop (supervisors)")
-    async def resume(user: Supervisor) -> Response:
-        return await run_action(hub, lambda: job.set_halt(user, "running"))
+    async def resume(user: Supervisor, version: Version) -> Response:
+        return await run_action(hub, lambda: job.set_halt(user, "running", version=version))
 
     @app.put("/api/policy", tags=["act"], summary="Switch auto-approval (supervisors)")
     async def policy(body: PolicyBody, user: Supervisor) -> Response:

@@ -696,7 +696,9 @@ function onHover(info, event) {
 
 async function halt(route) {
   let r;
-  try { r = await api(`/api/${route}`, { method: "POST" }); } catch (error) { r = { ok: false, status: 0, data: { detail: `no connection to the server (${error})` } }; }
+  // A resume names the halt shown (a Stop pressed since is not resumed by this click).
+  const shown = route === "resume" && app.state && app.state.halt ? { "If-Match": `"${app.state.halt.version}"` } : {};
+  try { r = await api(`/api/${route}`, { method: "POST", headers: shown }); } catch (error) { r = { ok: false, status: 0, data: { detail: `no connection to the server (${error})` } }; }
   if (r.ok) applyState(r.data);
   else { message((r.data && r.data.detail) || `refused (${r.status})`, "warning"); $("message").dataset.status = String(r.status); }
 }
