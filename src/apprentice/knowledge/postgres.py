@@ -170,9 +170,22 @@ def connect(url: str, *, timeout: float = 5.0) -> Any:
     """One autocommit connection (migrations, admin commands, tests)."""
     psycopg = _psycopg()
     try:
-        return psycopg.connect(url, autocommit=True, connect_timeout=max(1, round(timeout)))
+        return psycopg.connect(url, autocommit=True, **_link(timeout))
     except psycopg.OperationalError as exc:
         raise KnowledgeUnavailable(f"cannot reach {redact(url)}: {_first_line(exc)}") from None
+
+
+def _link(timeout: float) -> dict[str, int]:
+    """Connection settings that bound how long a dead or black-holed database can hold
+    a robot: the connect, and data the server never acknowledges (TCP_USER_TIMEOUT)."""
+    return {
+        "connect_timeout": max(1, round(timeout)),
+        "tcp_user_timeout": max(1000, round(timeout * 1000)),
+        "keepalives": 1,
+        "keepalives_idle": max(1, round(timeout)),
+        "keepalives_interval": 1,
+        "keepalives_count": 3,
+    }
 
 
 def _first_line(exc: BaseException) -> str:
@@ -217,7 +230,7 @@ class PostgresStore(KnowledgeStore):
             url,
             min_size=1,
             max_size=pool_size,
-            kwargs={"autocommit": True, "connect_timeout": max(1, round(timeout))},
+            kwargs={"autocommit": True, **_link(timeout)},
             timeout=timeout,
             open=False,
             name="apprentice-kb",
