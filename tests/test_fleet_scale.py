@@ -351,3 +351,24 @@ def test_robot_names_default_to_host_and_device() -> None:
     for bad in ("", "  ", "a\x00b", "two\nlines", "x" * 201):
         with pytest.raises(InputError):
             JobOptions(robot=bad)
+
+
+def test_serve_records_under_its_robot_name(tmp_path: Path) -> None:
+    import socket
+
+    pytest.importorskip("fastapi")
+    from fastapi.testclient import TestClient
+
+    from apprentice.server.app import create_app
+    from apprentice.server.users import UserStore
+
+    from builders import two_panel_sheathing
+
+    users = UserStore(tmp_path / "users.json")
+    token = users.add("alice", "operator")
+    for robot, expected in (("yard-3", "yard-3"), (None, f"{socket.gethostname()}/handling-arm")):
+        app = create_app([two_panel_sheathing()], open_kb(None), users, robot=robot)
+        with TestClient(app) as client:
+            r = client.get("/api/state", headers={"Authorization": f"Bearer {token}"})
+            assert r.status_code == 200, r.text
+            assert app.state.job.session.robot == expected
