@@ -285,7 +285,9 @@ def _call(node: Any, client: Any, request: Any, timeout: float = 20.0) -> Any:
     return future.result()
 
 
-def test_the_launch_file_brings_the_cell_through_its_lifecycle_and_probes_see_it() -> None:
+def test_the_launch_file_brings_the_cell_through_its_lifecycle_and_probes_see_it(
+    tmp_path: Path,
+) -> None:
     """examples/ros2/cell.launch.py (as a plain script) starts the cell managed, configures
     and activates it; an outside node sees /robot_description (the URDF), /diagnostics,
     the rate parameters; deactivate silences the joint states, activate brings them back;
@@ -301,13 +303,19 @@ def test_the_launch_file_brings_the_cell_through_its_lifecycle_and_probes_see_it
     from apprentice.ros2.node import RosNode, latched_qos
 
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    launch = subprocess.Popen(
-        [sys.executable, str(ROOT / "examples" / "ros2" / "cell.launch.py"), str(SHEATHING)],
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    out_file, err_file = tmp_path / "launch.out", tmp_path / "launch.err"
+    with out_file.open("w") as out_handle, err_file.open("w") as err_handle:
+        launch = subprocess.Popen(
+            [sys.executable, str(ROOT / "examples" / "ros2" / "cell.launch.py"), str(SHEATHING)],
+            env=env,
+            stdout=out_handle,
+            stderr=err_handle,
+            text=True,
+        )
+
+    def output() -> str:
+        return out_file.read_text() + err_file.read_text()
+
     probe = RosNode("probe")
     node = probe.node
     urdf: list[str] = []
@@ -326,7 +334,7 @@ def test_the_launch_file_brings_the_cell_through_its_lifecycle_and_probes_see_it
             answer = _call(node, get, GetState.Request())
             state = answer.current_state.label if answer is not None else ""
             time.sleep(0.1)
-        assert state == "active", launch.poll()
+        assert state == "active", (launch.poll(), output())
         while not (urdf and diagnostics) and time.monotonic() < deadline:
             time.sleep(0.05)
         assert urdf and "<robot" in urdf[-1] and 'name="handling-arm/j1"' in urdf[-1]
@@ -358,8 +366,9 @@ def test_the_launch_file_brings_the_cell_through_its_lifecycle_and_probes_see_it
         assert len(joints) >= silent_from + 10
     finally:
         launch.send_signal(signal.SIGTERM)
-        out, err = launch.communicate(timeout=30)
+        launch.wait(timeout=30)
         probe.close()
+    out, err = out_file.read_text(), err_file.read_text()
     assert "stopped after" in out, (out, err)
     assert "never retrieved" not in err and "Traceback" not in err, err
 
