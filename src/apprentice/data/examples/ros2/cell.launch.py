@@ -25,7 +25,12 @@ def _command(site: str, speed: str) -> list[str]:
 
 
 def bring_up(node: str = "/apprentice_cell", timeout: float = 60.0) -> None:
-    """Configure, then activate, the cell's lifecycle node."""
+    """Configure, then activate, the cell's lifecycle node.
+
+    Each call is retried while the node's state says it has not happened: a service found
+    at once may be a stale endpoint of a cell that died (DDS forgets it only after its
+    lease), which never answers.
+    """
     import rclpy
     from lifecycle_msgs.msg import Transition
     from lifecycle_msgs.srv import ChangeState, GetState
@@ -36,21 +41,33 @@ def bring_up(node: str = "/apprentice_cell", timeout: float = 60.0) -> None:
     client_node = rclpy.create_node("cell_launch", context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(client_node)
+    deadline = time.monotonic() + timeout
+
+    def call(client: object, request: object) -> object:
+        if not client.wait_for_service(timeout_sec=2.0):  # type: ignore[attr-defined]
+            return None
+        future = client.call_async(request)  # type: ignore[attr-defined]
+        executor.spin_until_future_complete(future, timeout_sec=3.0)
+        return future.result() if future.done() else None
+
     try:
         change = client_node.create_client(ChangeState, f"{node}/change_state")
         get = client_node.create_client(GetState, f"{node}/get_state")
-        if not change.wait_for_service(timeout_sec=timeout):
-            raise SystemExit(f"cell.launch.py: {node}/change_state did not appear")
-        for transition in (Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE):
-            request = ChangeState.Request()
-            request.transition.id = transition
-            future = change.call_async(request)
-            executor.spin_until_future_complete(future, timeout_sec=timeout)
-            if future.result() is None or not future.result().success:
-                raise SystemExit(f"cell.launch.py: transition {transition} of {node} failed")
-        future = get.call_async(GetState.Request())
-        executor.spin_until_future_complete(future, timeout_sec=timeout)
-        state = future.result().current_state.label if future.result() else "unknown"
+        steps = (
+            (Transition.TRANSITION_CONFIGURE, "unconfigured", "inactive"),
+            (Transition.TRANSITION_ACTIVATE, "inactive", "active"),
+        )
+        state = "unknown"
+        for transition, before, after in steps:
+            while state != after:
+                if time.monotonic() >= deadline:
+                    raise SystemExit(f"cell.launch.py: {node} is {state}, not {after}")
+                answer = call(get, GetState.Request())
+                state = answer.current_state.label if answer is not None else "unknown"  # type: ignore[attr-defined]
+                if state == before:
+                    request = ChangeState.Request()
+                    request.transition.id = transition
+                    call(change, request)
         print(f"cell.launch.py: {node} is {state}", flush=True)
     finally:
         executor.shutdown()
