@@ -348,7 +348,7 @@ def test_the_launch_file_brings_the_cell_through_its_lifecycle_and_probes_see_it
             node.create_client(GetParameters, "/apprentice_cell/get_parameters"),
             GetParameters.Request(names=["rate", "pose_rate"]),
         )
-        assert [v.double_value for v in params.values] == [50.0, 20.0]
+        assert [v.double_value for v in params.values] == [50.0, 25.0]
 
         change = node.create_client(ChangeState, "/apprentice_cell/change_state")
         request = ChangeState.Request()

@@ -55,7 +55,7 @@ from apprentice.twin.world import WorldState
 STEP_WAIT = 2.0
 #: Poses are published this often (Hz) while nothing moves; with every joint state
 #: while something does, and at once after a change.
-POSE_RATE = 20.0
+POSE_RATE = 25.0
 
 
 @dataclass
@@ -147,7 +147,8 @@ class SimulatedCell:
         self._motions: dict[str, Motion | None] = {d.name: None for d in site.cell}
         self._queued: dict[str, deque[tuple[Any, float]]] = {d.name: deque() for d in site.cell}
         self._steps: dict[str, deque[Step]] = {d.name: deque() for d in site.cell}
-        self._last_pose_publish = 0.0
+        #: when poses are next due (monotonic s; 0: at once)
+        self._pose_due = 0.0
         self._last_diagnostics = 0.0
         #: when each joint state went out (monotonic s), for the diagnostics' rate
         self.published: deque[float] = deque(maxlen=200)
@@ -436,7 +437,7 @@ class SimulatedCell:
             if t >= times[-1]:
                 q = points[-1].copy()
                 self._motions[device] = None
-                self._last_pose_publish = 0.0  # re-detection at once, not at the next period
+                self._pose_due = 0.0  # re-detection at once, not at the next period
             else:
                 k = int(np.searchsorted(times, t, side="right"))
                 k = min(max(k, 1), len(times) - 1)
@@ -457,7 +458,7 @@ class SimulatedCell:
 
     # -- end-effector services -------------------------------------------------------------
     def _answer(self, resp: Any, success: bool, message: str) -> Any:
-        self._last_pose_publish = 0.0  # the world may have changed: publish poses at once
+        self._pose_due = 0.0  # the world may have changed: publish poses at once
         resp.success = success
         resp.message = message
         return resp
@@ -584,8 +585,12 @@ class SimulatedCell:
         self.joint_state_count += 1
         moving = any(m is not None for m in self._motions.values())
         self.published.append(now)
-        if moving or now - self._last_pose_publish >= 1.0 / self.pose_rate - 0.5 / self.rate:
-            self._last_pose_publish = now
+        # on a schedule, not "a period since the last": on a loaded machine the loop's ticks
+        # come late and every other tick would give less than the rate
+        if moving or now >= self._pose_due - 0.5 / self.rate:
+            period = 1.0 / self.pose_rate
+            base = self._pose_due if now - self._pose_due < period else now
+            self._pose_due = base + period
             for name, pub in self._pose_pubs.items():
                 if name in self.muted:
                     continue
