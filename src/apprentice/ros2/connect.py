@@ -50,11 +50,11 @@ class Connecting:
     def _check_joint_sources(self) -> None:
         """A second publisher of this cell's joints on /joint_states is named, not blamed on
         the arm."""
-        from apprentice.ros2.graph import _endpoints, node_names
+        from apprentice.ros2.graph import publisher_names
 
         doubled = self._sources.doubled(self.wire.arm_joints)
         if doubled:
-            nodes = node_names(_endpoints(self._ros.node, JOINT_STATES, True))
+            nodes = publisher_names(self._ros.node, JOINT_STATES, 2)
             raise SensingError(
                 f"{self.world.site.source}: joints {', '.join(doubled[:6])} are published on "
                 f"{JOINT_STATES} by more than one node ({', '.join(nodes)}): a second robot "

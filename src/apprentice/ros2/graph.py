@@ -77,9 +77,28 @@ def _endpoints(node: Any, topic: str, publishers: bool) -> list[Any]:
         return []
 
 
+#: what the graph says of an endpoint whose node it has not learned (yet)
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+
+
 def node_names(endpoints: list[Any]) -> list[str]:
-    names = {f"{e.node_namespace.rstrip('/')}/{e.node_name}" for e in endpoints}
+    names = {
+        f"{e.node_namespace.rstrip('/')}/{e.node_name}"
+        for e in endpoints
+        if e.node_name != UNKNOWN_NODE
+    }
     return sorted(names)
+
+
+def publisher_names(node: Any, topic: str, at_least: int, timeout: float = 1.0) -> list[str]:
+    """The nodes publishing ``topic``, waiting up to ``timeout`` s for ``at_least`` of them
+    to be known by name (discovery learns an endpoint before its node's name)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        names = node_names(_endpoints(node, topic, True))
+        if len(names) >= at_least or time.monotonic() >= deadline:
+            return names or ["unknown nodes"]
+        time.sleep(0.05)
 
 
 def diagnose(node: Any, topic: str, expected: str, conflicts: QosConflicts) -> str:
