@@ -247,7 +247,10 @@ def test_a_nul_in_a_site_name_is_bad_input(db: str, tmp_path: Path) -> None:
     site.write_text("\n".join(lines) + "\n", encoding="utf-8")
     result = _cli("simulate", str(site), "--teacher", TEACHER, "--kb", db)
     assert result.returncode == 2, result.stderr
-    assert len(result.stderr.strip().splitlines()) == 1 and "NUL" in result.stderr
+    # refused when the file is read (issue 24's control-character check) or, should a
+    # NUL get that far, before the store is touched: either way one line naming it
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert "NUL" in result.stderr or "U+0000" in result.stderr
 
 
 def test_the_cube_index_answers_as_the_memory_store(db: str) -> None:
