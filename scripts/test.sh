@@ -8,9 +8,12 @@ cd "$(dirname "$0")/.."
 
 if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
   missing=""
-  for pkg in chromium npm libosmesa6 libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri; do
+  for pkg in chromium libosmesa6 libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri; do
     dpkg -s "$pkg" >/dev/null 2>&1 || missing="$missing $pkg"
   done
+  # npm: Debian's package only where no npm is installed (a nodejs package from another
+  # repository ships its own npm, and Debian's npm would conflict with it)
+  command -v npm >/dev/null 2>&1 || missing="$missing npm"
   if [ -n "$missing" ]; then
     echo "installing Debian packages:$missing"
     apt-get update -qq
