@@ -37,18 +37,8 @@ from apprentice.knowledge.kb import open_kb
 from apprentice.server.users import UserStore
 from apprentice.site.file import write_site
 
-from builders import sheathing_teacher, two_panel_sheathing
+from builders import CHROMIUM, CHROMIUM_ARGS, sheathing_teacher, two_panel_sheathing
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 #: WebGL without a GPU: ANGLE on SwiftShader.
 WEBGL_ARGS = ["--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
 PRIMARY = {"target": "confirm-target", "plan": "approve-plan", "choose": "approve"}

@@ -15,6 +15,19 @@ from apprentice.sequencing.jobs import CELL as RANDOM_JOB_CELL
 from apprentice.sequencing.teacher import Teacher, teacher_from_mapping
 from apprentice.site.model import Component, Device, Fault, Noise, Simulation, Site
 
+#: Debian's Chromium, launched as the project's browser tests and benchmarks do (never a
+#: downloaded browser; no network, no first-run work)
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+
 PI = math.pi
 
 

@@ -29,20 +29,17 @@ from apprentice.sequencing.teacher import SimulatedCoworker, Teacher
 from apprentice.site.model import Site
 from apprentice.twin import make_twin
 
-from builders import serve_in_thread, sheathing_teacher, start_uvicorn, two_panel_sheathing
+from builders import (
+    CHROMIUM,
+    CHROMIUM_ARGS,
+    serve_in_thread,
+    sheathing_teacher,
+    start_uvicorn,
+    two_panel_sheathing,
+)
 
 pytestmark = pytest.mark.browser
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 SCREENSHOTS = Path(__file__).resolve().parents[1] / "artifacts" / "screenshots"
 TIMEOUT_MS = 15_000

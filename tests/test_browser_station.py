@@ -26,20 +26,17 @@ import pytest
 from apprentice.jobs.run import run_site
 from apprentice.knowledge.kb import open_kb
 
-from builders import answer_query, sheathing_teacher, start_uvicorn, two_panel_sheathing
+from builders import (
+    CHROMIUM,
+    CHROMIUM_ARGS,
+    answer_query,
+    sheathing_teacher,
+    start_uvicorn,
+    two_panel_sheathing,
+)
 
 pytestmark = pytest.mark.browser
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 NPM = Path(os.environ.get("APPRENTICE_NPM", Path(__file__).resolve().parents[1] / ".cache/npm"))
 AXE = NPM / "node_modules" / "axe-core" / "axe.min.js"
