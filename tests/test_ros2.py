@@ -390,6 +390,10 @@ def test_a_frozen_cell_is_noticed_by_the_watchdog_and_a_silent_camera_is_named(
     twin.setup(site)
     try:
         cell.frozen.set()
+        drained = -1
+        while twin.joint_messages != drained:  # what was in flight when the cell froze
+            drained = twin.joint_messages
+            time.sleep(0.2)
         thaw = threading.Timer(6.0, cell.frozen.clear)
         thaw.start()
         with pytest.raises(SensingError, match=r"after a freeze: the cell went silent") as e:

@@ -186,8 +186,11 @@ class Watchdog:
             late = now - previous - WATCHDOG_PERIOD
             previous = now
             if late > WATCHDOG_LATE:
-                # this process stalled: joint states may be queued, not missing
-                self._last = max(self._last, now - WATCHDOG_PERIOD)
+                # This process stalled: joint states may be queued, not missing. Only the
+                # stall is excused (the silence before and after it still counts): had it
+                # reset the gap, a busy process (late ticks one after another) would never
+                # notice a dead cell (CI: a frozen cell went unnoticed for 6 s).
+                self._last = min(now, self._last + late)
                 continue
             gap = now - self._last
             if self._armed and not self.dead and gap > self.timeout:
