@@ -48,4 +48,12 @@ export MUJOCO_GL="${MUJOCO_GL:-egl}"
 .venv/bin/ruff check src tests benchmarks scripts
 .venv/bin/ruff format --check src tests benchmarks scripts
 .venv/bin/mypy
-.venv/bin/python -m pytest "$@"
+if [ "$#" -gt 0 ]; then
+  exec .venv/bin/python -m pytest "$@"
+fi
+# The ROS 2 tests run in a pytest process of their own. Run after the rest of the suite
+# in one process, the frozen-cell watchdog test failed in 2 of 2 fresh-clone runs (it
+# passes alone and with the other ROS 2 tests); the cause (threads or DDS participants
+# left by earlier tests) is not found yet: see docs/architecture.md, "Known issues".
+.venv/bin/python -m pytest -m "not ros2"
+.venv/bin/python -m pytest -m ros2
