@@ -304,18 +304,7 @@ class _Writer:
             (c.attributes["storey"] for c in self.site.targets if c.attributes.get("storey")), None
         )
         name, guid = parse_label(label) if label else ("Robot cell", None)
-        self.storey = f.createIfcBuildingStorey(
-            guid or self.guid("storey"),
-            None,
-            name,
-            None,
-            None,
-            self.storey_placement,
-            None,
-            None,
-            "ELEMENT",
-            0.0,
-        )
+        self.storey = self._new_storey(guid or self.guid("storey"), name)
         f.createIfcRelAggregates(
             self.guid("agg-project"), None, None, None, self.project_entity, [site]
         )
@@ -331,6 +320,11 @@ class _Writer:
             [self.prop(k, v, "IfcText") for k, v in site_properties(self.site).items()],
         )
 
+    def _new_storey(self, guid: str, name: str) -> Any:
+        return self.f.createIfcBuildingStorey(
+            guid, None, name, None, None, self.storey_placement, None, None, "ELEMENT", 0.0
+        )
+
     def storey_of(self, label: str | None) -> Any:
         """The storey a source wall stood in (``Name (GlobalId)``), made on first use."""
         if label in self._storeys:
@@ -339,18 +333,7 @@ class _Writer:
         name, guid = parse_label(label)
         if guid is not None and guid in {s.GlobalId for s in self._storeys.values()}:
             guid = None
-        storey = self.f.createIfcBuildingStorey(
-            guid or self.guid("storey", label),
-            None,
-            name,
-            None,
-            None,
-            self.storey_placement,
-            None,
-            None,
-            "ELEMENT",
-            0.0,
-        )
+        storey = self._new_storey(guid or self.guid("storey", label), name)
         self.f.createIfcRelAggregates(
             self.guid("agg-storey", label), None, None, None, self.building, [storey]
         )
